@@ -81,7 +81,8 @@ class MeasurementRow(Base):
     """One measured pose, in internal units (rad / mm)."""
 
     __tablename__ = "measurements"
-    __table_args__ = (UniqueConstraint("campaign_id", "pose_id"),)
+    __table_args__ = (UniqueConstraint("campaign_id", "pose_id"),
+                      UniqueConstraint("campaign_id", "seq", name="uq_measurements_campaign_id_seq"))
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
@@ -111,6 +112,7 @@ class JobRow(Base):
     max_attempts: Mapped[int] = mapped_column(Integer, default=3)
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     worker_id: Mapped[str | None] = mapped_column(String(100))
+    lease: Mapped[str | None] = mapped_column(String(32))  # token of the current attempt
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
