@@ -22,12 +22,13 @@ All arrays are batched over poses; the only Python loop is over the K motions of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
 
 from .geometry import check_shape
+from .typing import ArrayLike, BoolArray, FloatArray, IntArray
 
 
 class Motion(IntEnum):
@@ -69,16 +70,21 @@ class Chain:
             (for drawing the arm); the last one is the TCP.
     """
 
-    motion: np.ndarray
-    param: np.ndarray
-    joint: np.ndarray
-    const: np.ndarray
+    motion: IntArray
+    param: IntArray
+    joint: IntArray
+    const: FloatArray
     n_params: int
     n_joints: int
     frame_ends: tuple[int, ...] = ()
+    # derived in __post_init__: motion × parameter and motion × joint incidence matrices, and
+    # the motion each parameter drives when every parameter drives exactly one (else None)
+    _param_incidence: FloatArray = field(init=False, repr=False)
+    _motion_of_param: IntArray | None = field(init=False, repr=False)
+    _joint_incidence: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        arrays = {}
+        arrays: dict[str, IntArray | FloatArray] = {}
         for name, dtype in (("motion", int), ("param", int), ("joint", int), ("const", float)):
             arr = np.array(getattr(self, name), dtype=dtype).reshape(-1)
             arr.setflags(write=False)
@@ -111,7 +117,7 @@ class Chain:
     def n_motions(self) -> int:
         return int(self.motion.size)
 
-    def values(self, params: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def values(self, params: FloatArray, q: FloatArray) -> FloatArray:
         """Motion values `(N, K)` for parameters `(n_params,)` and joints `(N, n_joints)`."""
         v = np.broadcast_to(self.const, (q.shape[0], self.n_motions)).copy()
         has_p = self.param >= 0
@@ -132,13 +138,13 @@ class ChainState:
         frames: (N, F, 4, 4) the link frames listed in `Chain.frame_ends`.
     """
 
-    T: np.ndarray
-    axis: np.ndarray
-    origin: np.ndarray
-    frames: np.ndarray
+    T: FloatArray
+    axis: FloatArray
+    origin: FloatArray
+    frames: FloatArray
 
 
-def _check_inputs(chain: Chain, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+def _check_inputs(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
     params = np.asarray(params, dtype=float)
     if params.shape != (chain.n_params,):
         raise ValueError(f"expected params with shape ({chain.n_params},), got {params.shape}")
@@ -147,7 +153,7 @@ def _check_inputs(chain: Chain, params: np.ndarray, q: np.ndarray) -> tuple[np.n
     return params, q.reshape(-1, chain.n_joints), batch
 
 
-def _homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+def _homogeneous(R: FloatArray, p: FloatArray) -> FloatArray:
     N = p.shape[0]
     T = np.zeros((N, 4, 4))
     T[:, :3, :3] = R
@@ -156,7 +162,7 @@ def _homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return T
 
 
-def _elementary(motion: int, value: float) -> tuple[np.ndarray, np.ndarray]:
+def _elementary(motion: int, value: float) -> tuple[FloatArray, FloatArray]:
     """(R (3, 3), t (3,)) of one elementary motion with a scalar value."""
     R = np.eye(3)
     t = np.zeros(3)
@@ -192,7 +198,7 @@ def _runs(chain: Chain, with_frames: bool) -> list[tuple[int, int]]:
     return runs
 
 
-def propagate(chain: Chain, params: np.ndarray, q: np.ndarray, *, with_frames: bool = True) -> ChainState:
+def propagate(chain: Chain, params: ArrayLike, q: ArrayLike, *, with_frames: bool = True) -> ChainState:
     """Run the chain over a batch of joint vectors.
 
     Motions not driven by a joint have one value for the whole batch, so each run of them
@@ -242,18 +248,18 @@ def propagate(chain: Chain, params: np.ndarray, q: np.ndarray, *, with_frames: b
             C = np.eye(3)
             t = np.zeros(3)
             n_run = stop - start
-            A = np.empty((n_run, 3))
-            O = np.empty((n_run, 3))
+            axes = np.empty((n_run, 3))
+            origins = np.empty((n_run, 3))
             for r, k in enumerate(range(start, stop)):
                 mk = int(chain.motion[k])
-                A[r] = C[:, mk % 3]
-                O[r] = t
+                axes[r] = C[:, mk % 3]
+                origins[r] = t
                 Rk, tk = _elementary(mk, const[k])
                 t = t + C @ tk
                 C = C @ Rk
             # world axes/origins of the whole run in single GEMMs: (N·3, 3) · (3, n_run)
             R2 = np.ascontiguousarray(R).reshape(3 * N, 3)
-            AO = (R2 @ np.concatenate([A, O]).T).reshape(N, 3, 2 * n_run)
+            AO = (R2 @ np.concatenate([axes, origins]).T).reshape(N, 3, 2 * n_run)
             axis[:, :, start:stop] = AO[:, :, :n_run]
             origin[:, :, start:stop] = p[:, :, None] + AO[:, :, n_run:]
             p = p + (R2 @ t).reshape(N, 3)
@@ -267,7 +273,7 @@ def propagate(chain: Chain, params: np.ndarray, q: np.ndarray, *, with_frames: b
 
 
 def motion_jacobian(chain: Chain, state: ChainState, rows: int = 6,
-                    motions: np.ndarray | None = None) -> np.ndarray:
+                    motions: IntArray | None = None) -> FloatArray:
     """Twist of the end frame per unit change of each motion value: `(N, rows, K)`.
 
     Rows 0–2 are the TCP position change (mm per unit), rows 3–5 the world angular change;
@@ -281,16 +287,17 @@ def motion_jacobian(chain: Chain, state: ChainState, rows: int = 6,
 
 
 def param_jacobian(chain: Chain, state: ChainState, rows: int = 6,
-                   params: np.ndarray | None = None) -> np.ndarray:
+                   params: ArrayLike | None = None) -> FloatArray:
     """d(pose)/d(parameters) `(N, rows, len(params))` for the given parameter indices (all by default)."""
-    cols = np.arange(chain.n_params) if params is None else np.asarray(params, dtype=int)
-    mop = chain._motion_of_param  # type: ignore[attr-defined]
+    cols: IntArray = np.arange(chain.n_params) if params is None else np.asarray(params, dtype=int)
+    mop = chain._motion_of_param
     if mop is not None:
         return motion_jacobian(chain, state, rows, mop[cols])
-    return motion_jacobian(chain, state, rows) @ chain._param_incidence[:, cols]  # type: ignore[attr-defined]
+    J: FloatArray = motion_jacobian(chain, state, rows) @ chain._param_incidence[:, cols]
+    return J
 
 
-def _motion_jacobian(rot: np.ndarray, state: ChainState, rows: int) -> np.ndarray:
+def _motion_jacobian(rot: BoolArray, state: ChainState, rows: int) -> FloatArray:
     u = state.axis[:, :, rot]
     r = state.T[:, :3, 3, None] - state.origin[:, :, rot]
     N, _, K = state.axis.shape
@@ -305,13 +312,13 @@ def _motion_jacobian(rot: np.ndarray, state: ChainState, rows: int) -> np.ndarra
     return out
 
 
-def forward_kinematics(chain: Chain, params: np.ndarray, q: np.ndarray) -> np.ndarray:
+def forward_kinematics(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
     """End transforms `T_world_tcp`: q `(..., n_joints)` -> `(..., 4, 4)` mm."""
     params, qf, batch = _check_inputs(chain, params, q)
     return propagate(chain, params, qf, with_frames=False).T.reshape(batch + (4, 4))
 
 
-def identification_jacobian(chain: Chain, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """FK and d(pose)/d(params) for every parameter at once.
 
     Args:
@@ -328,15 +335,15 @@ def identification_jacobian(chain: Chain, params: np.ndarray, q: np.ndarray) -> 
     return state.T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n_params))
 
 
-def joint_jacobian(chain: Chain, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def joint_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """FK and the geometric Jacobian d(pose)/dq: `(..., 4, 4)`, `(..., 6, n_joints)`."""
     params, qf, batch = _check_inputs(chain, params, q)
     state = propagate(chain, params, qf, with_frames=False)
-    J = motion_jacobian(chain, state) @ chain._joint_incidence  # type: ignore[attr-defined]
+    J = motion_jacobian(chain, state) @ chain._joint_incidence
     return state.T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n_joints))
 
 
-def link_frames(chain: Chain, params: np.ndarray, q: np.ndarray) -> np.ndarray:
+def link_frames(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
     """World transforms of the chain's link frames: `(..., F, 4, 4)` (F = len(frame_ends))."""
     params, qf, batch = _check_inputs(chain, params, q)
     frames = propagate(chain, params, qf).frames

@@ -19,8 +19,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from importlib.metadata import entry_points
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -47,13 +48,13 @@ def _experiment(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _print_seed002(out: dict[str, Any]) -> None:
-    from .experiments.seed002 import SCHEMES
+    from .experiments.seed002 import SCHEMES, STAT_KEYS
     s = out["summary"]
     print(f"seed 002 simulated: RS010N MDH, {s['n_trials']} trials, validation error in mm (median over trials)")
     print(f"{'scheme':<9}{'mean':>9}{'rms':>9}{'std':>9}{'max':>9}{'p95':>9}{'MAE x':>9}{'MAE y':>9}{'MAE z':>9}")
     for name in SCHEMES:
         m = s["median"][name]
-        print(f"{name:<9}" + "".join(f"{m[k]:9.4f}" for k in ("mean", "rms", "std", "max", "p95", "mae_x", "mae_y", "mae_z")))
+        print(f"{name:<9}" + "".join(f"{m[k]:9.4f}" for k in STAT_KEYS))
     r = s["full_over_true_rms"]
     print(f"full / true RMS: median {r['median']:.3f}, max {r['max']:.3f}; "
           f"T-10 beats D-10 in {s['t10_beats_d10']} of {s['n_trials']}; "
@@ -79,10 +80,12 @@ def _print_iso9283(out: dict[str, Any]) -> None:
 def _print_camera(out: dict[str, Any]) -> None:
     i, b, v = out["intrinsics"], out["board_pose"], out["validation"]
     print("virtual flange camera (seed 001): rendered board images -> intrinsics, PnP poses, full-pose identification")
-    print(f"intrinsics: focal error {100 * i['focal_rel_error']:.4f} %, k1 {i['k1_est']:.4f} (true {i['k1_true']:.4f}), "
+    print(f"intrinsics: focal error {100 * i['focal_rel_error']:.4f} %, "
+          f"k1 {i['k1_est']:.4f} (true {i['k1_true']:.4f}), "
           f"k2 {i['k2_est']:.4f} (true {i['k2_true']:.4f}), reprojection RMS {i['reprojection_rms_px']:.3f} px")
-    print(f"board pose vs truth: translation mean {b['translation_mm']['mean']:.3f} mm, max {b['translation_mm']['max']:.3f} mm; "
-          f"rotation mean {b['rotation_deg']['mean']:.4f} deg, max {b['rotation_deg']['max']:.4f} deg")
+    t, r = b["translation_mm"], b["rotation_deg"]
+    print(f"board pose vs truth: translation mean {t['mean']:.3f} mm, max {t['max']:.3f} mm; "
+          f"rotation mean {r['mean']:.4f} deg, max {r['max']:.4f} deg")
     for name in ("perfect_pose", "camera"):
         s = v[name]
         print(f"validation ({name.replace('_', ' ')} measurements): mean {s['mean']:.4f} mm, max {s['max']:.4f} mm")
@@ -133,7 +136,8 @@ def _print_identify(rep: dict[str, Any]) -> None:
         f = np.degrees(1.0) if p["unit"] == "rad" else 1.0
         unit = "deg" if p["unit"] == "rad" else p["unit"]
         d = (p["identified"] - p["nominal"]) * f
-        print(f"{p['name']:<14}{p['nominal'] * f:12.4f}{p['identified'] * f:14.5f}{d:12.5f}{p['sigma'] * f:11.5f}  {unit:<4}  {p['status']}")
+        print(f"{p['name']:<14}{p['nominal'] * f:12.4f}{p['identified'] * f:14.5f}{d:12.5f}"
+              f"{p['sigma'] * f:11.5f}  {unit:<4}  {p['status']}")
     ident = rep["identifiability"]
     print(f"identifiability: rank {ident['rank']} of {ident['n_parameters']}, "
           f"O1 {ident['indices'].get('O1', 0):.4g}, condition {ident['indices'].get('condition_number', 0):.4g}")
@@ -205,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
 PLUGIN_GROUP = "robocal.commands"
 
 
-def _register_plugins(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def _register_plugins(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Let installed packages add subcommands (entry-point group `robocal.commands`).
 
     A plugin that fails to load is reported and skipped, so the library's own commands

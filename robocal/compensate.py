@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from .kinematics import forward_kinematics
 from .measure.sets import MeasurementSet
 from .measure.virtual import measure_exact, sample_joints
 from .robot import Robot
+from .typing import ArrayLike, BoolArray, FloatArray
 
 
 def d10(nominal: Robot, full: IdentificationResult, names: Sequence[str] | None = None) -> Robot:
@@ -55,13 +57,13 @@ def d10(nominal: Robot, full: IdentificationResult, names: Sequence[str] | None 
     return nominal.with_params(params)
 
 
-def t10(nominal: Robot, data: MeasurementSet, **options) -> IdentificationResult:
+def t10(nominal: Robot, data: MeasurementSet, **options: Any) -> IdentificationResult:
     """Re-identify only the compensable parameters plus the frames, on the measurements."""
     return identify(nominal, data, parameters="compensable+frames", **options)
 
 
 def t10_from_model(nominal: Robot, calibrated: Robot, *, n_samples: int = 2000, seed: int = 0,
-                   margin: float = 0.05, **options) -> IdentificationResult:
+                   margin: float = 0.05, **options: Any) -> IdentificationResult:
     """T-10 fitted to a calibrated model over a dense workspace sample.
 
     The calibrated model's exact TCP positions at `n_samples` joint vectors drawn inside
@@ -83,13 +85,13 @@ class CorrectedTargets:
         converged: (N,) IK converged on the calibrated model.
     """
 
-    q: np.ndarray
-    T_command: np.ndarray
-    converged: np.ndarray
+    q: FloatArray
+    T_command: FloatArray
+    converged: BoolArray
 
 
-def correct_targets(nominal: Robot, calibrated: Robot, T_target: np.ndarray,
-                    q_seed: np.ndarray | None = None) -> CorrectedTargets:
+def correct_targets(nominal: Robot, calibrated: Robot, T_target: ArrayLike,
+                    q_seed: ArrayLike | None = None) -> CorrectedTargets:
     """Corrected commands for target poses `T_target (N, 4, 4)` (world frame, mm).
 
     Args:
@@ -109,7 +111,7 @@ def correct_targets(nominal: Robot, calibrated: Robot, T_target: np.ndarray,
     return CorrectedTargets(q=ik.q, T_command=forward_kinematics(nominal, ik.q), converged=ik.converged)
 
 
-def controller_joints(controller: Robot, T_command: np.ndarray, q_seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def controller_joints(controller: Robot, T_command: ArrayLike, q_seed: ArrayLike) -> tuple[FloatArray, BoolArray]:
     """What a controller running `controller`'s model does with commanded poses: its IK.
 
     Returns (q (N, n), converged (N,)).
@@ -118,7 +120,18 @@ def controller_joints(controller: Robot, T_command: np.ndarray, q_seed: np.ndarr
     return ik.q, ik.converged
 
 
-def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | None = None) -> list[dict]:
+class ControllerRow(TypedDict):
+    """One row of `controller_table`: values in deg for angles, mm for lengths."""
+
+    name: str
+    nominal: float
+    compensated: float
+    delta: float
+    unit: str
+
+
+def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | None = None
+                     ) -> list[ControllerRow]:
     """Rows of the controller parameter table: name, nominal, compensated, delta, unit.
 
     Angles are given in degrees and lengths in mm (what a controller screen shows).
@@ -126,7 +139,7 @@ def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | 
     """
     names = tuple(nominal.compensable if names is None else names)
     names = names + tuple(n for n in nominal.frame_parameter_names() if n not in names)
-    rows = []
+    rows: list[ControllerRow] = []
     for name in names:
         i = nominal.index(name)
         angle = nominal.param_quantities[i] == "angle"
@@ -138,7 +151,7 @@ def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | 
     return rows
 
 
-def controller_table_csv(rows: list[dict]) -> str:
+def controller_table_csv(rows: Sequence[ControllerRow]) -> str:
     """The controller table as CSV text (header: name,nominal,compensated,delta,unit)."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=["name", "nominal", "compensated", "delta", "unit"],

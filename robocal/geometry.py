@@ -16,25 +16,27 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .typing import ArrayLike, FloatArray
+
 # Euler convention of the 6-parameter frames (base, tool): intrinsic x-y-z, i.e.
 # R = Rx(rx) · Ry(ry) · Rz(rz), the same product the chain builds from elementary rotations.
 FRAME_EULER = "XYZ"
 
 
-def check_shape(name: str, array: np.ndarray, tail: tuple[int, ...]) -> np.ndarray:
+def check_shape(name: str, array: ArrayLike, tail: tuple[int, ...]) -> FloatArray:
     """Return `array` as float64 after checking its trailing shape.
 
     Raises:
         ValueError: the trailing dimensions differ from `tail`.
     """
-    arr = np.asarray(array, dtype=float)
+    arr: FloatArray = np.asarray(array, dtype=float)
     if arr.ndim < len(tail) or arr.shape[arr.ndim - len(tail):] != tail:
         dims = ", ".join(str(t) for t in tail)
         raise ValueError(f"expected {name} with shape (..., {dims}), got {arr.shape}")
     return arr
 
 
-def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def make_transform(rotation: ArrayLike, translation: ArrayLike) -> FloatArray:
     """Homogeneous transforms from rotations `(..., 3, 3)` and translations `(..., 3)` mm."""
     rotation = check_shape("rotation", rotation, (3, 3))
     translation = check_shape("translation", translation, (3,))
@@ -46,7 +48,7 @@ def make_transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     return T
 
 
-def invert_transform(T: np.ndarray) -> np.ndarray:
+def invert_transform(T: ArrayLike) -> FloatArray:
     """Inverse of rigid transforms `(..., 4, 4)` (exact: Rᵀ, −Rᵀt)."""
     T = check_shape("T", T, (4, 4))
     R = T[..., :3, :3]
@@ -54,14 +56,15 @@ def invert_transform(T: np.ndarray) -> np.ndarray:
     return make_transform(Rt, -np.einsum("...ij,...j->...i", Rt, T[..., :3, 3]))
 
 
-def transform_points(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+def transform_points(T: ArrayLike, p: ArrayLike) -> FloatArray:
     """Apply transforms `(..., 4, 4)` to points `(..., 3)` (broadcast)."""
     T = check_shape("T", T, (4, 4))
     p = check_shape("p", p, (3,))
-    return np.einsum("...ij,...j->...i", T[..., :3, :3], p) + T[..., :3, 3]
+    p_out: FloatArray = np.einsum("...ij,...j->...i", T[..., :3, :3], p) + T[..., :3, 3]
+    return p_out
 
 
-def frame_from_xyz_rxyz(xyz: np.ndarray, rxyz: np.ndarray) -> np.ndarray:
+def frame_from_xyz_rxyz(xyz: ArrayLike, rxyz: ArrayLike) -> FloatArray:
     """Transform `Trans(x, y, z) · Rx(rx) · Ry(ry) · Rz(rz)`; xyz mm `(..., 3)`, rxyz rad `(..., 3)`."""
     xyz = check_shape("xyz", xyz, (3,))
     rxyz = check_shape("rxyz", rxyz, (3,))
@@ -69,23 +72,24 @@ def frame_from_xyz_rxyz(xyz: np.ndarray, rxyz: np.ndarray) -> np.ndarray:
     return make_transform(R.reshape(rxyz.shape[:-1] + (3, 3)), xyz)
 
 
-def xyz_rxyz_from_frame(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def xyz_rxyz_from_frame(T: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Inverse of `frame_from_xyz_rxyz`: (xyz mm, rxyz rad), each `(..., 3)`."""
     T = check_shape("T", T, (4, 4))
     rxyz = Rotation.from_matrix(T[..., :3, :3].reshape(-1, 3, 3)).as_euler(FRAME_EULER)
     return T[..., :3, 3].copy(), rxyz.reshape(T.shape[:-2] + (3,))
 
 
-def rotation_error(R_measured: np.ndarray, R_model: np.ndarray) -> np.ndarray:
+def rotation_error(R_measured: ArrayLike, R_model: ArrayLike) -> FloatArray:
     """World-frame rotation vectors `log(R_measured · R_modelᵀ)`, `(..., 3)` rad."""
     R_measured = check_shape("R_measured", R_measured, (3, 3))
     R_model = check_shape("R_model", R_model, (3, 3))
     dR = R_measured @ np.swapaxes(R_model, -1, -2)
     batch = dR.shape[:-2]
-    return Rotation.from_matrix(dR.reshape(-1, 3, 3)).as_rotvec().reshape(batch + (3,))
+    rotvec: FloatArray = Rotation.from_matrix(dR.reshape(-1, 3, 3)).as_rotvec().reshape(batch + (3,))
+    return rotvec
 
 
-def pose_error(T_measured: np.ndarray, T_model: np.ndarray) -> np.ndarray:
+def pose_error(T_measured: ArrayLike, T_model: ArrayLike) -> FloatArray:
     """Pose errors `(..., 6)`: position difference (mm) then rotation vector (rad)."""
     T_measured = check_shape("T_measured", T_measured, (4, 4))
     T_model = check_shape("T_model", T_model, (4, 4))
@@ -94,12 +98,13 @@ def pose_error(T_measured: np.ndarray, T_model: np.ndarray) -> np.ndarray:
     return np.concatenate([dp, dr], axis=-1)
 
 
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
+def wrap_angle(angle: ArrayLike) -> FloatArray:
     """Angles wrapped to [−π, π)."""
-    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped: FloatArray = (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    return wrapped
 
 
-def kabsch(p_from: np.ndarray, p_to: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+def kabsch(p_from: ArrayLike, p_to: ArrayLike, weights: ArrayLike | None = None) -> FloatArray:
     """Least-squares rigid transform `T` with `p_to ≈ T · p_from` (Kabsch/Umeyama, no scale).
 
     Args:

@@ -13,17 +13,19 @@ solve repeated; (5) σ from s²·(JᵀJ)⁻¹ with s² = 2·cost/(M − P_fit).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TypedDict
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from .geometry import wrap_angle
 from .measure.sets import MeasurementSet
 from .observability import Identifiability, analyze
 from .residuals import Residuals, check_campaign, declared_noise, length_scale, register_base
 from .robot import Robot
+from .typing import FloatArray, IntArray
 
 DEFAULT_ROTATION_WEIGHT = 1000.0  # mm per rad: 1 mrad of orientation counts as 1 mm at 1 m lever
 DEFAULT_NOISE_MM = 0.05           # residual σ assumed when the campaign does not declare one
@@ -34,6 +36,28 @@ class Cancelled(Exception):
 
 
 ProgressCallback = Callable[[float, str], bool | None]
+
+
+class ParameterRow(TypedDict):
+    """One row of `IdentificationResult.parameter_table` (values in mm / rad)."""
+
+    name: str
+    nominal: float
+    identified: float
+    delta: float
+    sigma: float
+    unit: str
+    status: str
+
+
+class _SolveOptions(TypedDict):
+    """The options every `_solve` call of one identification shares."""
+
+    loss: str
+    f_scale: float
+    max_nfev: int | None
+    callback: ProgressCallback | None
+    history: list[float]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,27 +81,27 @@ class IdentificationResult:
     selected: tuple[str, ...]
     fitted: tuple[str, ...]
     fixed: tuple[str, ...]
-    sigma: np.ndarray
+    sigma: FloatArray
     identifiability: Identifiability
     at_estimate: Identifiability
     history: tuple[float, ...]
-    residuals: np.ndarray
+    residuals: FloatArray
     rms_mm: float
     n_iterations: int
     converged: bool
     message: str
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
-    def delta(self) -> np.ndarray:
+    def delta(self) -> FloatArray:
         """(P,) identified − nominal (angles wrapped to [−π, π))."""
         d = self.robot.params - self.nominal.params
         return np.where(self.robot.is_angle(), wrap_angle(d), d)
 
-    def parameter_table(self) -> list[dict]:
+    def parameter_table(self) -> list[ParameterRow]:
         """Rows name, nominal, identified, delta, sigma, unit, status for the selected set."""
         idx = {n: i for i, n in enumerate(self.robot.param_names)}
         fitted = set(self.fitted)
-        rows = []
+        rows: list[ParameterRow] = []
         d = self.delta()
         for name in self.selected:
             i = idx[name]
@@ -134,22 +158,23 @@ def _priority(robot: Robot, selected: Sequence[str]) -> list[int]:
     return order
 
 
-def _solve(problem: Residuals, x_full: np.ndarray, fit_idx: np.ndarray, scale: np.ndarray, *,
+def _solve(problem: Residuals, x_full: FloatArray, fit_idx: IntArray, scale: FloatArray, *,
            loss: str, f_scale: float, max_nfev: int | None, callback: ProgressCallback | None,
-           progress: tuple[float, float], history: list[float], tol: float = 1e-10):
+           progress: tuple[float, float], history: list[float], tol: float = 1e-10
+           ) -> tuple[FloatArray, OptimizeResult]:
     """LM (or TRF for robust losses) on the fitted columns; returns (x_full, scipy result)."""
     base = x_full.copy()
     n_iter = [0]
 
-    def expand(z: np.ndarray) -> np.ndarray:
+    def expand(z: FloatArray) -> FloatArray:
         x = base.copy()
         x[fit_idx] = z
         return x
 
-    def fun(z: np.ndarray) -> np.ndarray:
+    def fun(z: FloatArray) -> FloatArray:
         return problem.residual(expand(z)).ravel()
 
-    def jac(z: np.ndarray) -> np.ndarray:
+    def jac(z: FloatArray) -> FloatArray:
         x = expand(z)
         history.append(0.5 * float(np.sum(problem.residual(x) ** 2)))
         n_iter[0] += 1
@@ -204,7 +229,6 @@ def identify(
     """
     check_campaign(robot, data)
     selected = select_parameters(robot, parameters)
-    sel_idx = robot.indices(selected)
     if start is not None and start.param_names != robot.param_names:
         raise ValueError("start robot must have the same structure as the nominal robot")
     declared_pos, declared_rot = declared_noise(data.meta)
@@ -219,7 +243,7 @@ def identify(
     is_angle = robot.is_angle()
     history: list[float] = []
     warnings: list[str] = []
-    solve = dict(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history)
+    solve = _SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history)
 
     if callback is not None and callback(0.0, "registering frames") is False:
         raise Cancelled("identification cancelled")
@@ -254,9 +278,9 @@ def identify(
     )
 
 
-def _warm_start_frames(robot: Robot, data: MeasurementSet, selected: tuple[str, ...], x: np.ndarray,
-                       scale: np.ndarray, L: float, noise_mm: float, rotation_weight: float,
-                       finite_differences: bool, solve: dict) -> np.ndarray:
+def _warm_start_frames(robot: Robot, data: MeasurementSet, selected: tuple[str, ...], x: FloatArray,
+                       scale: FloatArray, L: float, noise_mm: float, rotation_weight: float,
+                       finite_differences: bool, solve: _SolveOptions) -> FloatArray:
     """The frames alone, on at most 200 evenly spread poses: a start point, not an answer."""
     frames = set(robot.frame_parameter_names())
     frame_sel = [robot.index(n) for n in selected if n in frames]
@@ -274,8 +298,9 @@ def _warm_start_frames(robot: Robot, data: MeasurementSet, selected: tuple[str, 
     return x
 
 
-def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...], x_start: np.ndarray,
-                      scale: np.ndarray, L: float, noise_mm: float, solve: dict, warnings: list[str]):
+def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...], x_start: FloatArray,
+                      scale: FloatArray, L: float, noise_mm: float, solve: _SolveOptions, warnings: list[str]
+                      ) -> tuple[Identifiability, Identifiability, FloatArray, OptimizeResult | None]:
     """Identifiability at the start, LM on the identifiable set, identifiability at the
     estimate; parameters that lost observability there are fixed and the solve repeated.
 
@@ -284,7 +309,7 @@ def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...
     is_angle = robot.is_angle()
     order = [selected[i] for i in _priority(robot, selected)]
     fixed_extra: set[str] = set()
-    info_start = None
+    info_start: Identifiability | None = None
     for _ in range(3):
         cand = [n for n in selected if n not in fixed_extra]
         cand_idx = robot.indices(cand)
@@ -307,15 +332,16 @@ def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...
         warnings.append(f"at the estimate {list(at_est.fixed)} lost observability; fixed and re-solved")
         fixed_extra |= set(at_est.fixed)
     warnings.append("observability kept changing at the estimate; the last solve is reported")
+    assert info_start is not None  # set by the first pass of the loop
     return info_start, at_est, x, res
 
 
-def _sigma(problem: Residuals, x: np.ndarray, fit_idx: np.ndarray, scale: np.ndarray, n_params: int) -> np.ndarray:
+def _sigma(problem: Residuals, x: FloatArray, fit_idx: IntArray, scale: FloatArray, n_params: int) -> FloatArray:
     """(P,) standard deviations from s²·(JᵀJ)⁻¹ (0 where not fitted), mm / rad."""
     sigma = np.zeros(n_params)
     r = problem.residual(x)
     M = r.size
-    if fit_idx.size and M > fit_idx.size:
+    if fit_idx.size and fit_idx.size < M:
         # the fitted set is well conditioned by construction (every singular value above the
         # noise threshold), so the scaled normal matrix is safe to invert
         Js = problem.jacobian(x, fit_idx) * scale[fit_idx]
@@ -325,6 +351,6 @@ def _sigma(problem: Residuals, x: np.ndarray, fit_idx: np.ndarray, scale: np.nda
     return sigma
 
 
-def _wrap_near(x: np.ndarray, ref: np.ndarray) -> np.ndarray:
+def _wrap_near(x: FloatArray, ref: FloatArray) -> FloatArray:
     """Angles moved by whole turns to lie within π of the reference (angles are periodic)."""
     return ref + wrap_angle(x - ref)

@@ -31,6 +31,7 @@ import numpy as np
 from . import kinematics
 from .geometry import rotation_error
 from .robot import Robot
+from .typing import ArrayLike, BoolArray, FloatArray, IntArray
 
 _LAMBDA_MIN = 1e-12  # near the solution the step is Gauss–Newton: quadratic convergence
 _LAMBDA_MAX = 1e12  # beyond this the pose has stalled (unreachable target or rounding floor)
@@ -49,18 +50,18 @@ class IKResult:
         iterations: (N,) LM iterations used per pose (accepted and rejected steps).
     """
 
-    q: np.ndarray
-    converged: np.ndarray
-    position_error_mm: np.ndarray
-    rotation_error_rad: np.ndarray
-    iterations: np.ndarray
+    q: FloatArray
+    converged: BoolArray
+    position_error_mm: FloatArray
+    rotation_error_rad: FloatArray
+    iterations: IntArray
 
     @property
     def all_converged(self) -> bool:
         return bool(self.converged.all())
 
 
-def _check_target(target: np.ndarray) -> np.ndarray:
+def _check_target(target: ArrayLike) -> FloatArray:
     target = np.asarray(target, dtype=float)
     if not (target.ndim == 3 and target.shape[1:] == (4, 4)) and not (target.ndim == 2 and target.shape[1] == 3):
         raise ValueError(f"expected T_target with shape (N, 4, 4) or p_target with shape (N, 3), got {target.shape}")
@@ -71,7 +72,7 @@ def _check_target(target: np.ndarray) -> np.ndarray:
     return target
 
 
-def _check_seed(q0: np.ndarray, n_targets: int, n_joints: int) -> np.ndarray:
+def _check_seed(q0: ArrayLike, n_targets: int, n_joints: int) -> FloatArray:
     q0 = np.asarray(q0, dtype=float)
     if q0.shape == (n_joints,):
         q0 = np.broadcast_to(q0, (n_targets, n_joints))
@@ -84,10 +85,10 @@ def _check_seed(q0: np.ndarray, n_targets: int, n_joints: int) -> np.ndarray:
 
 def inverse_kinematics(
     robot: Robot,
-    target: np.ndarray,
-    q0: np.ndarray,
+    target: ArrayLike,
+    q0: ArrayLike,
     *,
-    params: np.ndarray | None = None,
+    params: ArrayLike | None = None,
     position_only: bool = False,
     tol_mm: float = 1e-9,
     tol_rad: float = 1e-12,
@@ -132,11 +133,11 @@ def inverse_kinematics(
     use_rot = has_rot and not position_only
     w_rot = robot.with_params(p_vec).arm_length() if params is not None else robot.arm_length()
 
-    def evaluate(idx: np.ndarray, q_idx: np.ndarray) -> tuple[np.ndarray, ...]:
+    def evaluate(idx: IntArray, q_idx: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Weighted residual (M, m), weighted Jacobian (M, m, n), position and rotation errors."""
         T, J = kinematics.joint_jacobian(robot, q_idx, p_vec)
         dp = p_target[idx] - T[:, :3, 3]
-        dr = rotation_error(R_target[idx], T[:, :3, :3]) if has_rot else np.full((len(idx), 3), np.nan)
+        dr = rotation_error(R_target[idx], T[:, :3, :3]) if R_target is not None else np.full((len(idx), 3), np.nan)
         if use_rot:
             e = np.concatenate([dp, w_rot * dr], axis=1)
             Jw = np.concatenate([J[:, :3], w_rot * J[:, 3:]], axis=1)
@@ -144,7 +145,7 @@ def inverse_kinematics(
             e, Jw = dp, J[:, :3]
         return e, Jw, np.linalg.norm(dp, axis=1), np.linalg.norm(dr, axis=1)
 
-    def done(pos_err: np.ndarray, rot_err: np.ndarray) -> np.ndarray:
+    def done(pos_err: FloatArray, rot_err: FloatArray) -> BoolArray:
         return (pos_err <= tol_mm) & ((rot_err <= tol_rad) if use_rot else True)
 
     all_idx = np.arange(N)

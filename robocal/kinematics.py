@@ -10,9 +10,10 @@ import numpy as np
 
 from . import chain as _chain
 from .robot import Robot
+from .typing import ArrayLike, FloatArray
 
 
-def _q(robot: Robot, q: np.ndarray) -> np.ndarray:
+def _q(robot: Robot, q: ArrayLike) -> FloatArray:
     q = np.asarray(q, dtype=float)
     if q.ndim == 0 or q.shape[-1] != robot.n_joints:
         raise ValueError(
@@ -23,7 +24,7 @@ def _q(robot: Robot, q: np.ndarray) -> np.ndarray:
     return q
 
 
-def _p(robot: Robot, params: np.ndarray | None) -> np.ndarray:
+def _p(robot: Robot, params: ArrayLike | None) -> FloatArray:
     if params is None:
         return robot.params
     params = np.asarray(params, dtype=float)
@@ -32,28 +33,28 @@ def _p(robot: Robot, params: np.ndarray | None) -> np.ndarray:
     return params
 
 
-def forward_kinematics(robot: Robot, q: np.ndarray, params: np.ndarray | None = None) -> np.ndarray:
+def forward_kinematics(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """`T_world_tcp` for joint vectors q `(..., n)` -> `(..., 4, 4)` (mm)."""
     return _chain.forward_kinematics(robot.chain, _p(robot, params), _q(robot, q))
 
 
-def tcp_position(robot: Robot, q: np.ndarray, params: np.ndarray | None = None) -> np.ndarray:
+def tcp_position(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """TCP positions in the world frame: `(..., 3)` mm."""
     return forward_kinematics(robot, q, params)[..., :3, 3]
 
 
-def identification_jacobian(robot: Robot, q: np.ndarray, params: np.ndarray | None = None
-                            ) -> tuple[np.ndarray, np.ndarray]:
+def identification_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None
+                            ) -> tuple[FloatArray, FloatArray]:
     """`(T (..., 4, 4), J (..., 6, P))`: TCP pose and its derivative w.r.t. every parameter."""
     return _chain.identification_jacobian(robot.chain, _p(robot, params), _q(robot, q))
 
 
-def joint_jacobian(robot: Robot, q: np.ndarray, params: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def joint_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None
+                   ) -> tuple[FloatArray, FloatArray]:
     """`(T (..., 4, 4), J (..., 6, n))`: geometric Jacobian in the world frame."""
     return _chain.joint_jacobian(robot.chain, _p(robot, params), _q(robot, q))
 
 
-def link_frames(robot: Robot, q: np.ndarray, params: np.ndarray | None = None) -> np.ndarray:
+def link_frames(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """World transforms of the named frames (`robot.frame_names`): `(..., F, 4, 4)`."""
     return _chain.link_frames(robot.chain, _p(robot, params), _q(robot, q))

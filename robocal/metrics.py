@@ -27,13 +27,14 @@ RP_(a,b,c) = 3·S of the components of log(R_j · R̄ᵀ) with n − 1 (world-fr
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
-from typing import Mapping
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robocal.geometry import check_shape, rotation_error
+from robocal.typing import ArrayLike, FloatArray, IntArray
 
 __all__ = [
     "ErrorStats", "Histogram", "Iso9283Point", "Iso9283Result", "common_histograms",
@@ -41,7 +42,7 @@ __all__ = [
 ]
 
 
-def _points(name: str, array: np.ndarray) -> np.ndarray:
+def _points(name: str, array: ArrayLike) -> FloatArray:
     """`array` as a finite float (N, 3) array, N ≥ 1."""
     arr = check_shape(name, array, (3,))
     if arr.ndim != 2 or arr.shape[0] == 0:
@@ -51,7 +52,7 @@ def _points(name: str, array: np.ndarray) -> np.ndarray:
     return arr
 
 
-def position_errors(p_measured: np.ndarray, p_model: np.ndarray) -> np.ndarray:
+def position_errors(p_measured: ArrayLike, p_model: ArrayLike) -> FloatArray:
     """Error vectors `p_measured − p_model`, (N, 3) mm, from two (N, 3) point sets in mm."""
     measured = _points("p_measured", p_measured)
     model = _points("p_model", p_model)
@@ -99,12 +100,12 @@ class ErrorStats:
         return d
 
 
-def error_stats(errors: np.ndarray) -> ErrorStats:
+def error_stats(errors: ArrayLike) -> ErrorStats:
     """Statistics of (N, 3) error vectors (mm), N ≥ 1; see the module docstring."""
     return _stats(_points("errors", errors))
 
 
-def _stats(e: np.ndarray) -> ErrorStats:
+def _stats(e: FloatArray) -> ErrorStats:
     d = np.linalg.norm(e, axis=1)
     mae, mean_s = np.abs(e).mean(axis=0), e.mean(axis=0)
     rms_a, std_a, max_a = np.sqrt((e**2).mean(axis=0)), e.std(axis=0), np.abs(e).max(axis=0)
@@ -119,7 +120,7 @@ def _stats(e: np.ndarray) -> ErrorStats:
     )
 
 
-def orientation_stats(rotvec_errors: np.ndarray) -> ErrorStats:
+def orientation_stats(rotvec_errors: ArrayLike) -> ErrorStats:
     """`error_stats` of (N, 3) rotation-vector errors (rad): norms are rotation angles, rad."""
     return _stats(_points("rotvec_errors", rotvec_errors))
 
@@ -138,15 +139,15 @@ def improvement(before: ErrorStats, after: ErrorStats, key: str = "mean") -> flo
 class Histogram:
     """Bin edges (B+1,) and int counts (B,); bins are [e_i, e_i+1), the last one closed."""
 
-    edges: np.ndarray
-    counts: np.ndarray
+    edges: FloatArray
+    counts: IntArray
 
     def as_dict(self) -> dict[str, list[float] | list[int]]:
         """`{"edges": [...], "counts": [...]}` as plain Python lists."""
         return {"edges": [float(x) for x in self.edges], "counts": [int(c) for c in self.counts]}
 
 
-def _values(name: str, values: np.ndarray) -> np.ndarray:
+def _values(name: str, values: ArrayLike) -> FloatArray:
     v = np.asarray(values, dtype=float)
     if v.ndim != 1 or v.size == 0:
         raise ValueError(f"expected {name} with shape (N,), N >= 1, got {v.shape}")
@@ -155,20 +156,20 @@ def _values(name: str, values: np.ndarray) -> np.ndarray:
     return v
 
 
-def histogram(values: np.ndarray, *, bins: int | np.ndarray = 20,
+def histogram(values: ArrayLike, *, bins: int | Sequence[float] | FloatArray = 20,
               range: tuple[float, float] | None = None) -> Histogram:
     """Histogram of (N,) values; `bins` a count or explicit increasing edges (numpy rules).
 
     Values outside `range` (or the edges) are not counted.
     """
     v = _values("values", values)
-    if np.ndim(bins) == 0 and int(bins) < 1:
+    if np.ndim(bins) == 0 and int(np.asarray(bins)) < 1:
         raise ValueError(f"bins must be >= 1, got {bins}")
     counts, edges = np.histogram(v, bins=bins, range=range)
     return Histogram(edges=edges.astype(float), counts=counts.astype(int))
 
 
-def common_histograms(errors_by_scheme: Mapping[str, np.ndarray], bins: int = 20, *,
+def common_histograms(errors_by_scheme: Mapping[str, ArrayLike], bins: int = 20, *,
                       signed: bool = False) -> dict[str, Histogram]:
     """Histograms of each scheme's (N,) values on SHARED edges, for overlaying.
 
@@ -195,8 +196,8 @@ class Iso9283Point:
 
     point_id: int
     n_cycles: int
-    commanded: np.ndarray
-    barycentre: np.ndarray
+    commanded: FloatArray
+    barycentre: FloatArray
     AP: float
     AP_x: float
     AP_y: float
@@ -204,8 +205,8 @@ class Iso9283Point:
     RP: float
     l_mean: float
     S_l: float
-    AP_abc: np.ndarray | None = None
-    RP_abc: np.ndarray | None = None
+    AP_abc: FloatArray | None = None
+    RP_abc: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,9 +224,9 @@ class Iso9283Result:
         return {"AP_max": self.AP_max, "RP_max": self.RP_max, "points": pts}
 
 
-def iso9283(p_attained: np.ndarray, commanded: np.ndarray, target_ids: np.ndarray, *,
-            cycles: np.ndarray | None = None, R_attained: np.ndarray | None = None,
-            R_commanded: np.ndarray | None = None, tol: float = 1e-6) -> Iso9283Result:
+def iso9283(p_attained: ArrayLike, commanded: ArrayLike, target_ids: ArrayLike, *,
+            cycles: ArrayLike | None = None, R_attained: ArrayLike | None = None,
+            R_commanded: ArrayLike | None = None, tol: float = 1e-6) -> Iso9283Result:
     """ISO 9283 position (and optionally orientation) accuracy AP and repeatability RP.
 
     Args:
@@ -257,12 +258,12 @@ def iso9283(p_attained: np.ndarray, commanded: np.ndarray, target_ids: np.ndarra
         cyc = np.asarray(cycles)
         if cyc.shape != (n,):
             raise ValueError(f"expected cycles with shape ({n},), got {cyc.shape}")
-        if len({(int(t), int(c)) for t, c in zip(ids, cyc)}) != n:
+        if len({(int(t), int(c)) for t, c in zip(ids, cyc, strict=True)}) != n:
             raise ValueError("repeated (target, cycle) pair in target_ids/cycles")
     rot = R_attained is not None
     if rot != (R_commanded is not None):
         raise ValueError("R_attained and R_commanded must be given together")
-    if rot:
+    if R_attained is not None and R_commanded is not None:  # both or neither, checked above
         Ra = check_shape("R_attained", R_attained, (3, 3))
         Rc = check_shape("R_commanded", R_commanded, (3, 3))
         if Ra.shape != (n, 3, 3) or Rc.shape != (len(cmd), 3, 3):
@@ -278,8 +279,8 @@ def iso9283(p_attained: np.ndarray, commanded: np.ndarray, target_ids: np.ndarra
             raise ValueError(f"point {pid}: per-pose commanded positions differ by > {tol} mm")
         bary = p[rows].mean(axis=0)
         ap = bary - c
-        l = np.linalg.norm(p[rows] - bary, axis=1)
-        s_l = float(l.std(ddof=1))
+        l_j = np.linalg.norm(p[rows] - bary, axis=1)
+        s_l = float(l_j.std(ddof=1))
         ap_abc = rp_abc = None
         if rot:
             Rc_p = Rc[rows[0]] if per_pose else Rc[pid]
@@ -291,7 +292,7 @@ def iso9283(p_attained: np.ndarray, commanded: np.ndarray, target_ids: np.ndarra
         results.append(Iso9283Point(
             point_id=int(pid), n_cycles=len(rows), commanded=c.copy(), barycentre=bary,
             AP=float(np.linalg.norm(ap)), AP_x=float(ap[0]), AP_y=float(ap[1]),
-            AP_z=float(ap[2]), RP=float(l.mean() + 3.0 * s_l), l_mean=float(l.mean()),
+            AP_z=float(ap[2]), RP=float(l_j.mean() + 3.0 * s_l), l_mean=float(l_j.mean()),
             S_l=s_l, AP_abc=ap_abc, RP_abc=rp_abc))
     return Iso9283Result(points=tuple(results), AP_max=max(r.AP for r in results),
                          RP_max=max(r.RP for r in results))

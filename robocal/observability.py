@@ -29,12 +29,43 @@ Observability indices over the singular values s_1 ≥ … ≥ s_m of the fitted
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import TypedDict
 
 import numpy as np
 
+from .typing import ArrayLike, BoolArray, FloatArray
+
 PRIOR_LENGTH_MM = 1.0  # τ: prior size of a kinematic error, mm (angles: τ / L rad)
+
+
+class RedundancyDict(TypedDict):
+    """`Redundancy.as_dict()`: plain lists and floats."""
+
+    parameter: str
+    combination: list[str]
+    coefficients: list[float]
+    text: str
+
+
+class IdentifiabilityDict(TypedDict):
+    """`Identifiability.as_dict()`: strict JSON (an infinite index becomes None)."""
+
+    names: list[str]
+    singular_values: list[float]
+    rank: int
+    n_parameters: int
+    threshold: float
+    length_scale_mm: float
+    noise_mm: float
+    fitted: list[str]
+    fixed: list[str]
+    unobservable: list[str]
+    redundant: list[RedundancyDict]
+    null_space: list[RedundancyDict]
+    indices: dict[str, float | None]
+    n_poses: int
 
 
 @dataclass(frozen=True)
@@ -52,10 +83,10 @@ class Redundancy:
     def describe(self) -> str:
         if not self.combination:
             return f"{self.parameter}: no effect on these measurements (unobservable)"
-        terms = " ".join(f"{c:+.4g}·{n}" for n, c in zip(self.combination, self.coefficients))
+        terms = " ".join(f"{c:+.4g}·{n}" for n, c in zip(self.combination, self.coefficients, strict=True))
         return f"{self.parameter} ≡ {terms}"
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> RedundancyDict:
         return {"parameter": self.parameter, "combination": list(self.combination),
                 "coefficients": [float(c) for c in self.coefficients], "text": self.describe()}
 
@@ -65,7 +96,7 @@ class Identifiability:
     """What a campaign can identify of a chosen parameter set."""
 
     names: tuple[str, ...]
-    singular_values: np.ndarray
+    singular_values: FloatArray
     rank: int
     threshold: float
     length_scale_mm: float
@@ -82,7 +113,7 @@ class Identifiability:
     def deficient(self) -> bool:
         return self.rank < len(self.names)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> IdentifiabilityDict:
         return {
             "names": list(self.names),
             "singular_values": [float(s) for s in self.singular_values],
@@ -102,7 +133,7 @@ class Identifiability:
         }
 
 
-def observability_indices(singular_values: np.ndarray, n_poses: int) -> dict[str, float]:
+def observability_indices(singular_values: ArrayLike, n_poses: int) -> dict[str, float]:
     """O1 … O5 and the condition number of singular values `(m,)` from `n_poses` poses."""
     s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if s.size == 0 or s[-1] <= 0.0:
@@ -117,13 +148,14 @@ def observability_indices(singular_values: np.ndarray, n_poses: int) -> dict[str
     }
 
 
-def column_scale(is_angle: np.ndarray, length_scale_mm: float) -> np.ndarray:
+def column_scale(is_angle: BoolArray, length_scale_mm: float) -> FloatArray:
     """Per-parameter scale s with x = s · x_scaled: 1 for lengths, 1/L for angles."""
-    return np.where(is_angle, 1.0 / length_scale_mm, 1.0)
+    scale: FloatArray = np.where(is_angle, 1.0 / length_scale_mm, 1.0)
+    return scale
 
 
-def _combination(R: np.ndarray, fitted: list[int], col: int, names: Sequence[str],
-                 scale: np.ndarray) -> Redundancy:
+def _combination(R: FloatArray, fitted: list[int], col: int, names: Sequence[str],
+                 scale: FloatArray) -> Redundancy:
     """Express column `col` through the fitted columns (least squares on the R factor)."""
     if not fitted:
         return Redundancy(names[col])
@@ -145,9 +177,9 @@ class _DistanceTest:
     this set only if its smallest singular value also clears the threshold — the rule the
     module states — and otherwise redoes the choice with `_SvdTest`."""
 
-    def __init__(self, R: np.ndarray) -> None:
+    def __init__(self, R: FloatArray) -> None:
         self.R = R
-        self.Q = np.zeros((R.shape[0], 0))
+        self.Q: FloatArray = np.zeros((R.shape[0], 0))
 
     def accept(self, fitted: list[int], c: int, threshold: float) -> bool:
         v = self.R[:, c].copy()
@@ -164,14 +196,14 @@ class _SvdTest:
     """Accept a column when the smallest singular value of the accepted set stays above
     the threshold."""
 
-    def __init__(self, R: np.ndarray) -> None:
+    def __init__(self, R: FloatArray) -> None:
         self.R = R
 
     def accept(self, fitted: list[int], c: int, threshold: float) -> bool:
         return bool(np.linalg.svd(self.R[:, fitted + [c]], compute_uv=False)[-1] > threshold)
 
 
-def _greedy(test: _DistanceTest | _SvdTest, order: Sequence[int], col_norm: np.ndarray, threshold: float
+def _greedy(test: _DistanceTest | _SvdTest, order: Sequence[int], col_norm: FloatArray, threshold: float
             ) -> tuple[list[int], list[int], list[int]]:
     """(fitted, unobservable, redundant) column indices, offering columns in `order`."""
     fitted: list[int] = []
@@ -188,9 +220,9 @@ def _greedy(test: _DistanceTest | _SvdTest, order: Sequence[int], col_norm: np.n
 
 
 def analyze(
-    J: np.ndarray,
+    J: ArrayLike,
     names: Sequence[str],
-    is_angle: np.ndarray,
+    is_angle: ArrayLike,
     *,
     n_poses: int,
     length_scale_mm: float,
@@ -217,7 +249,8 @@ def analyze(
         raise ValueError("no parameters selected")
     is_angle = np.asarray(is_angle, dtype=bool)
     if len(names) != P or is_angle.shape != (P,):
-        raise ValueError(f"expected {P} names and is_angle flags for {P} columns, got {len(names)} and {is_angle.shape}")
+        raise ValueError(f"expected {P} names and is_angle flags for {P} columns, "
+                         f"got {len(names)} and {is_angle.shape}")
     if priority is not None and sorted(priority) != list(range(P)):
         raise ValueError(f"priority must be a permutation of 0..{P - 1}, got {list(priority)}")
     scale = column_scale(np.asarray(is_angle, bool), length_scale_mm)
@@ -256,9 +289,9 @@ def analyze(
         v = Vt[i] * scale
         v = v / np.abs(v).max()
         big = np.nonzero(np.abs(v) > 0.05)[0]
-        big = big[np.argsort(-np.abs(v[big]))]
+        cols = big[np.argsort(-np.abs(v[big]))].tolist()
         null_dirs.append(Redundancy(f"direction {i + 1} (s = {s_pad[i]:.3g})",
-                                    tuple(names[j] for j in big), tuple(float(v[j]) for j in big)))
+                                    tuple(names[j] for j in cols), tuple(float(v[j]) for j in cols)))
     s_fit = np.linalg.svd(R[:, fitted], compute_uv=False) if fitted else np.zeros(0)
     return Identifiability(
         names=tuple(names),

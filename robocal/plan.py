@@ -17,21 +17,22 @@ exchange steps are well behaved.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from .identify import select_parameters
-from .residuals import length_scale
 from .kinematics import identification_jacobian, joint_jacobian
 from .measure.sets import MeasurementSet
 from .measure.virtual import sample_joints
 from .observability import column_scale, observability_indices
+from .residuals import length_scale
 from .robot import Robot
+from .typing import ArrayLike, FloatArray, IntArray
 
 
-def joint_conditioning(robot: Robot, q: np.ndarray) -> np.ndarray:
+def joint_conditioning(robot: Robot, q: ArrayLike) -> FloatArray:
     """Inverse condition number of the geometric Jacobian, `(N,)`, rows scaled so that
     1 rad of orientation counts as the arm's length in mm (`Robot.arm_length`; 1.0 =
     isotropic, 0 = singular). A property of each pose alone, wherever the arm stands."""
@@ -43,14 +44,14 @@ def joint_conditioning(robot: Robot, q: np.ndarray) -> np.ndarray:
 
 
 def sample_regular_joints(robot: Robot, n: int, rng: np.random.Generator, *, margin: float = 0.1,
-                          min_conditioning: float = 0.02, max_rounds: int = 50) -> np.ndarray:
+                          min_conditioning: float = 0.02, max_rounds: int = 50) -> FloatArray:
     """`n` joint vectors inside the limits whose `joint_conditioning` ≥ `min_conditioning`.
 
     Singular configurations (stretched elbow, aligned wrist axes) are where a Cartesian
     target near the workspace boundary may be unreachable for the real arm, and where
     IK amplifies model errors; a calibration campaign and its validation avoid them.
     """
-    chosen: list[np.ndarray] = []
+    chosen: list[FloatArray] = []
     total = 0
     for _ in range(max_rounds):
         q = sample_joints(robot, max(2 * (n - total), 16), rng, margin=margin)
@@ -62,7 +63,7 @@ def sample_regular_joints(robot: Robot, n: int, rng: np.random.Generator, *, mar
     raise ValueError(f"found only {total} of {n} configurations with conditioning >= {min_conditioning}")
 
 
-def _information(robot: Robot, q: np.ndarray, names: Sequence[str], rows: int) -> tuple[np.ndarray, np.ndarray]:
+def _information(robot: Robot, q: FloatArray, names: Sequence[str], rows: int) -> tuple[FloatArray, FloatArray]:
     """Per-pose scaled Jacobian blocks `(N, rows, P)` for the named parameters."""
     idx = robot.indices(names)
     _, J = identification_jacobian(robot, q)
@@ -75,7 +76,7 @@ def _information(robot: Robot, q: np.ndarray, names: Sequence[str], rows: int) -
     return Jr, scale
 
 
-def _gain(G: np.ndarray, B: np.ndarray) -> np.ndarray:
+def _gain(G: FloatArray, B: FloatArray) -> FloatArray:
     """log det(G + B_cᵀB_c) − log det G for every candidate block B_c `(M, rows, r)`.
 
     Matrix determinant lemma: det(G + BᵀB) = det G · det(I + B G⁻¹ Bᵀ), a rows × rows
@@ -91,14 +92,14 @@ def _gain(G: np.ndarray, B: np.ndarray) -> np.ndarray:
 class Plan:
     """Chosen configurations and the observability they give."""
 
-    q: np.ndarray
-    candidate_index: np.ndarray
+    q: FloatArray
+    candidate_index: IntArray
     indices: dict[str, float]
     exchanges: int
 
 
 def plan_poses(robot: Robot, n_poses: int, *, parameters: str | Sequence[str] = "full",
-               candidates: np.ndarray | None = None, n_candidates: int = 500, seed: int = 0,
+               candidates: ArrayLike | None = None, n_candidates: int = 500, seed: int = 0,
                orientation: bool = False, method: str = "detmax", max_exchanges: int = 200,
                identifiable: Sequence[str] | None = None) -> Plan:
     """Choose `n_poses` measurement configurations that maximize O1.

@@ -17,13 +17,15 @@ from .kinematics import forward_kinematics
 from .measure.sets import MeasurementSet
 from .metrics import error_stats, orientation_stats
 from .robot import Robot
+from .typing import FloatArray
 
 SCHEMES = ("frames", "full", "d10", "t10", "target")
 
 
-def prediction_errors(robot: Robot, data: MeasurementSet) -> np.ndarray:
+def prediction_errors(robot: Robot, data: MeasurementSet) -> FloatArray:
     """(N, 3) measured − predicted TCP positions (mm)."""
-    return data.position - forward_kinematics(robot, data.q)[:, :3, 3]
+    errors: FloatArray = data.position - forward_kinematics(robot, data.q)[:, :3, 3]
+    return errors
 
 
 def validation_stats(robot: Robot, data: MeasurementSet) -> dict[str, float]:

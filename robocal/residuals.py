@@ -12,12 +12,16 @@ identification Jacobian; central differences are available for checking.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
 from . import chain as _chain
 from .geometry import kabsch, rotation_error, xyz_rxyz_from_frame
 from .measure.sets import MeasurementSet
 from .robot import Robot
+from .typing import ArrayLike, FloatArray, IntArray
 
 
 class Residuals:
@@ -42,7 +46,7 @@ class Residuals:
         self._jac_key: bytes | None = None
         self._jac = np.zeros((0, 0))
 
-    def state(self, params: np.ndarray) -> _chain.ChainState:
+    def state(self, params: FloatArray) -> _chain.ChainState:
         key = params.tobytes()
         st = self._states.get(key)
         if st is None:
@@ -52,11 +56,11 @@ class Residuals:
             self._states[key] = st
         return st
 
-    def residual(self, params: np.ndarray) -> np.ndarray:
+    def residual(self, params: FloatArray) -> FloatArray:
         """(N, rows) weighted residuals."""
         return self._residual_of(self.state(params))
 
-    def jacobian(self, params: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
+    def jacobian(self, params: FloatArray, cols: ArrayLike | None = None) -> FloatArray:
         """(N·rows, len(cols)) Jacobian of the flattened residual w.r.t. parameters `cols`
         (default: all)."""
         cols = np.arange(self.chain.n_params) if cols is None else np.asarray(cols, dtype=int)
@@ -77,7 +81,7 @@ class Residuals:
         return J
 
 
-    def _fd_jacobian(self, params: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def _fd_jacobian(self, params: FloatArray, cols: IntArray) -> FloatArray:
         """Central differences, for checking and for the benchmark baseline only.
 
         Steps 1e-4 mm / 1e-7 rad: truncation (h² times the third derivative) stays below
@@ -94,7 +98,7 @@ class Residuals:
             J[:, j] = (self._residual_of(rp) - self._residual_of(rm)).ravel() / (2 * h)
         return J
 
-    def _residual_of(self, state: _chain.ChainState) -> np.ndarray:
+    def _residual_of(self, state: _chain.ChainState) -> FloatArray:
         T = state.T
         r = T[:, :3, 3] - self.p_meas
         if self.R_meas is not None:
@@ -102,7 +106,7 @@ class Residuals:
         return r * self.sqrt_w[:, None] if self.weighted else r
 
 
-def declared_noise(meta: dict) -> tuple[float | None, float | None]:
+def declared_noise(meta: Mapping[str, Any]) -> tuple[float | None, float | None]:
     """Standard deviations (position mm, rotation rad) a campaign declares, if any.
 
     Reads `meta["position_sigma_mm"]` / `meta["rotation_sigma_rad"]`, or a virtual
@@ -120,6 +124,11 @@ def declared_noise(meta: dict) -> tuple[float | None, float | None]:
     pos = float(pos) if pos else None
     rot = float(rot) if rot else None
     return pos, rot
+
+
+def _spread(p: FloatArray) -> float:
+    """RMS distance of points `(N, 3)` from their centroid, mm."""
+    return float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))))
 
 
 SPREAD_RATIO_LIMIT = 3.0  # measured vs model point spread: kinematic errors change it by ‰, not ×3
@@ -156,8 +165,7 @@ def check_campaign(robot: Robot, data: MeasurementSet) -> None:
     if data.n_poses < 3:
         return
     p_model = _chain.propagate(robot.chain, robot.params, data.q, with_frames=False).T[:, :3, 3]
-    spread = lambda p: float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1))))  # noqa: E731
-    s_model, s_meas = spread(p_model), spread(data.position)
+    s_model, s_meas = _spread(p_model), _spread(data.position)
     if s_model > 1.0 and not (1.0 / SPREAD_RATIO_LIMIT < s_meas / s_model < SPREAD_RATIO_LIMIT):
         raise ValueError(
             f"the measured points spread {s_meas:.4g} mm around their centroid but {robot.name} "
@@ -165,7 +173,7 @@ def check_campaign(robot: Robot, data: MeasurementSet) -> None:
             f"(positions in m vs mm, joints in deg vs rad) and that the data is of this robot")
 
 
-def length_scale(robot: Robot, data: MeasurementSet, params: np.ndarray | None = None) -> float:
+def length_scale(robot: Robot, data: MeasurementSet, params: FloatArray | None = None) -> float:
     """L (mm): largest TCP distance from the arm's root frame over the campaign (≥ 1 mm).
 
     The root is the base frame, or for MCPC the frame after B_0 (B_0 places the arm in the
@@ -177,8 +185,8 @@ def length_scale(robot: Robot, data: MeasurementSet, params: np.ndarray | None =
     return float(max(np.linalg.norm(st.T[:, :3, 3] - root, axis=1).max(), 1.0))
 
 
-def register_base(robot: Robot, data: MeasurementSet, params: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, float]:
+def register_base(robot: Robot, data: MeasurementSet, params: FloatArray | None = None
+                  ) -> tuple[FloatArray, float]:
     """Parameter vector with the base frame replaced by the Kabsch fit of model to measured
     points, and the campaign's length scale L (largest TCP distance from the base, mm).
 

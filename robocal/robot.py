@@ -13,9 +13,10 @@ coordinates into TCP coordinates, 6 parameters each: `base.x … base.rz`, `tool
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,15 +26,16 @@ from .models.dh import add_dh_links
 from .models.dh import link_parameter_names as dh_link_names
 from .models.mcpc import add_mcpc_links
 from .models.mcpc import link_parameter_names as mcpc_link_names
+from .typing import ArrayLike, BoolArray, FloatArray, IntArray
 
 
-class Convention(str, Enum):
+class Convention(str, Enum):  # noqa: UP042 — StrEnum would change str() and f-strings to the bare value
     DH = "dh"
     MDH = "mdh"
     MCPC = "mcpc"
 
 
-class JointType(str, Enum):
+class JointType(str, Enum):  # noqa: UP042 — StrEnum would change str() and f-strings to the bare value
     REVOLUTE = "revolute"
     PRISMATIC = "prismatic"
 
@@ -84,15 +86,21 @@ class Robot:
         compensable: names of the parameters the controller accepts (D-10/T-10 set).
         beta_joints: 1-based joints carrying a Hayati β (MDH only).
         meta: provenance (source, notes).
+        chain: the compiled chain (derived from convention, joints and beta_joints).
+        frame_names: names of the chain's marked frames, in `Chain.frame_ends` order.
     """
 
     name: str
     convention: Convention
     joints: tuple[Joint, ...]
-    params: np.ndarray
+    params: FloatArray
     compensable: tuple[str, ...] = ()
     beta_joints: tuple[int, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
+    chain: Chain = field(init=False, repr=False)
+    frame_names: tuple[str, ...] = field(init=False, repr=False)
+    _layout: ParameterLayout = field(init=False, repr=False)
+    _index: dict[str, int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "convention", Convention(self.convention))
@@ -120,7 +128,7 @@ class Robot:
         object.__setattr__(self, "frame_names", frame_names)
         object.__setattr__(self, "_index", {nm: i for i, nm in enumerate(layout.names)})
         object.__setattr__(self, "compensable", tuple(self.compensable))
-        unknown = [c for c in self.compensable if c not in self._index]  # type: ignore[attr-defined]
+        unknown = [c for c in self.compensable if c not in self._index]
         if unknown:
             raise ValueError(f"unknown compensable parameter(s) {unknown}")
         object.__setattr__(self, "meta", dict(self.meta))
@@ -139,7 +147,7 @@ class Robot:
         compensable: Iterable[str] | None = None,
         beta_joints: Iterable[int] = (),
         meta: Mapping[str, Any] | None = None,
-    ) -> "Robot":
+    ) -> Robot:
         """Build a robot from a link table in internal units (mm, rad).
 
         DH/MDH rows: `theta` (offset), `d`, `a`, `alpha`, and `beta` on MDH β joints.
@@ -152,7 +160,8 @@ class Robot:
         beta_joints = tuple(beta_joints)
         expected_rows = n + 1 if convention is Convention.MCPC else n
         if len(links) != expected_rows:
-            raise ValueError(f"expected {expected_rows} link rows for a {n}-joint {convention.value} robot, got {len(links)}")
+            raise ValueError(f"expected {expected_rows} link rows for a {n}-joint {convention.value} robot, "
+                             f"got {len(links)}")
         values: dict[str, float] = {}
         for r, row in enumerate(links):
             if convention is Convention.MCPC:
@@ -166,7 +175,7 @@ class Robot:
             extra = set(row) - set(keys)
             if extra:
                 raise ValueError(f"link row {r}: unknown key(s) {sorted(extra)}, expected {list(keys)}")
-            for key, nm in zip(keys, names):
+            for key, nm in zip(keys, names, strict=True):
                 values[nm] = float(row.get(key, 0.0))
         for prefix, frame in (("base", base), ("tool", tool)):
             frame = frame or {}
@@ -189,15 +198,15 @@ class Robot:
     # --- parameter table ------------------------------------------------------------------
     @property
     def param_names(self) -> tuple[str, ...]:
-        return self._layout.names  # type: ignore[attr-defined]
+        return self._layout.names
 
     @property
     def param_quantities(self) -> tuple[str, ...]:
-        return self._layout.quantities  # type: ignore[attr-defined]
+        return self._layout.quantities
 
     @property
     def param_groups(self) -> tuple[str, ...]:
-        return self._layout.groups  # type: ignore[attr-defined]
+        return self._layout.groups
 
     @property
     def param_units(self) -> tuple[str, ...]:
@@ -216,27 +225,27 @@ class Robot:
         return tuple(j.type for j in self.joints)
 
     @property
-    def joint_limits(self) -> np.ndarray:
+    def joint_limits(self) -> FloatArray:
         """(n_joints, 2) lower/upper limits (rad / mm)."""
         return np.array([[j.lower, j.upper] for j in self.joints])
 
     def index(self, name: str) -> int:
         """Position of parameter `name` in the vector. Raises ValueError if unknown."""
         try:
-            return self._index[name]  # type: ignore[attr-defined]
+            return self._index[name]
         except KeyError:
             raise ValueError(
                 f"unknown parameter {name!r} for {self.name} ({self.convention.value}); "
                 f"known: {', '.join(self.param_names)}"
             ) from None
 
-    def indices(self, names: Iterable[str]) -> np.ndarray:
+    def indices(self, names: Iterable[str]) -> IntArray:
         return np.array([self.index(nm) for nm in names], dtype=int)
 
     def value(self, name: str) -> float:
         return float(self.params[self.index(name)])
 
-    def is_angle(self) -> np.ndarray:
+    def is_angle(self) -> BoolArray:
         """(P,) boolean mask of angular parameters."""
         return np.array([q == "angle" for q in self.param_quantities])
 
@@ -245,12 +254,12 @@ class Robot:
         if self.convention is Convention.MCPC:
             n = self.n_joints
             return mcpc_link_names(0, n) + mcpc_link_names(n, n)
-        return tuple(nm for nm, g in zip(self.param_names, self.param_groups) if g in ("base", "tool"))
+        return tuple(nm for nm, g in zip(self.param_names, self.param_groups, strict=True) if g in ("base", "tool"))
 
     def model_parameter_names(self) -> tuple[str, ...]:
         """All parameters of a full identification (MCPC: its links, which include base and tool)."""
         if self.convention is Convention.MCPC:
-            return tuple(nm for nm, g in zip(self.param_names, self.param_groups) if g == "link")
+            return tuple(nm for nm, g in zip(self.param_names, self.param_groups, strict=True) if g == "link")
         return self.param_names
 
     def arm_length(self) -> float:
@@ -261,7 +270,7 @@ class Robot:
         commensurate with mm of position. At least 1 mm.
         """
         keep = []
-        for name, q, g in zip(self.param_names, self.param_quantities, self.param_groups):
+        for name, q, g in zip(self.param_names, self.param_quantities, self.param_groups, strict=True):
             placement = self.convention is Convention.MCPC and name in ("x[0]", "y[0]")
             keep.append(q == "length" and g in ("link", "tool") and not placement)
         return max(float(np.abs(self.params[np.array(keep)]).sum()), 1.0)
@@ -271,7 +280,7 @@ class Robot:
         return "link0" if self.convention is Convention.MCPC else "base"
 
     # --- new robots -------------------------------------------------------------------------
-    def with_params(self, values: np.ndarray | Mapping[str, float]) -> "Robot":
+    def with_params(self, values: ArrayLike | Mapping[str, float]) -> Robot:
         """A new robot with other parameter values (a full vector, or a name → value map)."""
         if isinstance(values, Mapping):
             params = self.params.copy()
@@ -283,19 +292,20 @@ class Robot:
                      compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta)
 
     def with_frames(self, *, base: Mapping[str, float] | None = None,
-                    tool: Mapping[str, float] | None = None) -> "Robot":
+                    tool: Mapping[str, float] | None = None) -> Robot:
         """A new robot with base and/or tool frame components replaced (mm, rad)."""
         update = {f"base.{k}": v for k, v in (base or {}).items()}
         update.update({f"tool.{k}": v for k, v in (tool or {}).items()})
         return self.with_params(update)
 
-    def replace(self, **changes: Any) -> "Robot":
+    def replace(self, **changes: Any) -> Robot:
         """A new robot with dataclass fields replaced (name, compensable, joints, meta …)."""
-        fields = dict(name=self.name, convention=self.convention, joints=self.joints, params=self.params,
-                      compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta)
+        fields: dict[str, Any] = dict(
+            name=self.name, convention=self.convention, joints=self.joints, params=self.params,
+            compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta)
         fields.update(changes)
         return Robot(**fields)
 
     def as_dict(self) -> dict[str, float]:
         """Parameter name → value (mm / rad)."""
-        return dict(zip(self.param_names, self.params.tolist()))
+        return dict(zip(self.param_names, self.params.tolist(), strict=True))

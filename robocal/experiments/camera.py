@@ -23,21 +23,35 @@ from __future__ import annotations
 
 import tempfile
 import time
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..geometry import invert_transform, make_transform, rotation_error, xyz_rxyz_from_frame
 from ..identify import identify
 from ..ik import inverse_kinematics
 from ..kinematics import forward_kinematics
 from ..library import load_robot
-from ..measure.camera import (CameraIntrinsics, Chessboard, Renderer, board_pose_errors, calibrate_intrinsics,
-                              import_campaign, look_at, pose_measurements, with_hand_eye, write_campaign)
+from ..measure.camera import (
+    CameraCampaign,
+    CameraIntrinsics,
+    Chessboard,
+    IntrinsicCalibration,
+    Renderer,
+    board_pose_errors,
+    calibrate_intrinsics,
+    import_campaign,
+    look_at,
+    pose_measurements,
+    with_hand_eye,
+    write_campaign,
+)
 from ..measure.virtual import perturb
 from ..metrics import error_stats, orientation_stats
 from ..plan import joint_conditioning
 from ..robot import Robot
+from ..typing import BoolArray, FloatArray
 
 CAMERA = CameraIntrinsics(fx=1400.0, fy=1400.0, cx=648.5, cy=474.2, width=1280, height=960,
                           dist=(-0.22, 0.09, 0.0, 0.0, 0.0))
@@ -49,11 +63,18 @@ BOARD_CENTRE = np.array([1050.0, 0.0, -350.0])
 MOUNT_XYZ, MOUNT_RXYZ = np.array([0.0, -80.0, 60.0]), np.array([0.015, -0.02, np.pi / 2 + 0.01])
 DISTANCE_MM = (600.0, 1000.0)
 CONE_DEG = 35.0
-RENDER = dict(supersample=6, blur_px=1.0)
+class RenderOptions(TypedDict):
+    """`Renderer` settings of the experiment."""
+
+    supersample: int
+    blur_px: float
+
+
+RENDER = RenderOptions(supersample=6, blur_px=1.0)
 NOISE_COUNTS = 1.0
 
 
-def _board_in_base() -> np.ndarray:
+def _board_in_base() -> FloatArray:
     """T_base_board: the board face up on the table, its centre at BOARD_CENTRE."""
     R = np.diag([1.0, -1.0, -1.0])                     # board x = base x, board z = −base z
     centre_board = np.array([(BOARD.cols - 1) * BOARD.square / 2, (BOARD.rows - 1) * BOARD.square / 2, 0.0])
@@ -63,15 +84,16 @@ def _board_in_base() -> np.ndarray:
 def true_robot(rng: np.random.Generator) -> Robot:
     """The true RS010N in the board frame: link errors, base T_board_base, tool T_flange_cam."""
     nominal = load_robot("rs010n")
-    links = [n for n, g in zip(nominal.param_names, nominal.param_groups) if g not in ("base", "tool")]
+    links = [n for n, g in zip(nominal.param_names, nominal.param_groups, strict=True) if g not in ("base", "tool")]
     robot = perturb(nominal, None, rng, names=links)
     names = ("x", "y", "z", "rx", "ry", "rz")
     bx, br = xyz_rxyz_from_frame(invert_transform(_board_in_base()))
-    return robot.with_frames(base=dict(zip(names, np.r_[bx, br])), tool=dict(zip(names, np.r_[MOUNT_XYZ, MOUNT_RXYZ])))
+    return robot.with_frames(base=dict(zip(names, np.r_[bx, br], strict=True)),
+                             tool=dict(zip(names, np.r_[MOUNT_XYZ, MOUNT_RXYZ], strict=True)))
 
 
 def view_poses(rng: np.random.Generator, n: int, *, aim_offset_mm: float = 30.0, cone_deg: float = CONE_DEG,
-               distance_mm: tuple[float, float] = DISTANCE_MM) -> np.ndarray:
+               distance_mm: tuple[float, float] = DISTANCE_MM) -> FloatArray:
     """(n, 4, 4) camera poses T_base_cam looking at the board centre from a cone above it."""
     r = rng.uniform(*distance_mm, n)
     cos_t = rng.uniform(np.cos(np.radians(cone_deg)), 1.0, n)          # uniform on the cap
@@ -83,12 +105,12 @@ def view_poses(rng: np.random.Generator, n: int, *, aim_offset_mm: float = 30.0,
     return look_at(eye, target, np.array([1.0, 0.0, 0.0]), rng.uniform(-np.pi / 4, np.pi / 4, n))
 
 
-def reach(T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def reach(T_base_cam: FloatArray) -> tuple[FloatArray, BoolArray]:
     """(q (K, 6), kept (n,) bool): joints the controller commands for camera poses T_base_cam
     (IK of the nominal arm with the camera mount as designed), kept when converged, inside the
     limits and away from singular configurations."""
     names = ("x", "y", "z", "rx", "ry", "rz")
-    arm = load_robot("rs010n").with_frames(tool=dict(zip(names, np.r_[MOUNT_XYZ, MOUNT_RXYZ])))
+    arm = load_robot("rs010n").with_frames(tool=dict(zip(names, np.r_[MOUNT_XYZ, MOUNT_RXYZ], strict=True)))
     q0 = np.broadcast_to(np.radians([0.0, 10.0, -10.0, 0.0, 0.0, 0.0]), (len(T_base_cam), 6))
     res = inverse_kinematics(arm, T_base_cam, q0, tol_mm=1e-6, tol_rad=1e-9, max_iter=200)
     lim = arm.joint_limits
@@ -97,32 +119,34 @@ def reach(T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return res.q[ok], ok
 
 
-def _ms(x: np.ndarray) -> dict[str, float]:
+def _ms(x: FloatArray) -> dict[str, float]:
     return {"mean": float(np.mean(x)), "max": float(np.max(x))}
 
 
-def calibrate_camera(renderer: Renderer, rng: np.random.Generator, n_views: int):
+def calibrate_camera(renderer: Renderer, rng: np.random.Generator, n_views: int
+                     ) -> tuple[IntrinsicCalibration, int]:
     """Zhang calibration from `n_views` complete views of the board (tilted up to 40°)."""
     T_board_base = invert_transform(_board_in_base())
-    rendered, points = 0, []
+    rendered = 0
+    points: list[FloatArray] = []
     while len(points) < n_views and rendered < 4 * n_views:
         T_board_cam = T_board_base @ view_poses(rng, 1, aim_offset_mm=60.0, cone_deg=40.0)[0]
         rendered += 1
         det = BOARD.detect(renderer.render(invert_transform(T_board_cam), noise=NOISE_COUNTS, rng=rng))
-        if det.found:
+        if det.found and det.image_points is not None:
             points.append(det.image_points)
     return calibrate_intrinsics(BOARD.object_points(), points, CAMERA.image_size, model="k1k2"), rendered
 
 
-def image_campaign(renderer: Renderer, truth: Robot, camera: CameraIntrinsics, q_id: np.ndarray,
-                   rng: np.random.Generator):
+def image_campaign(renderer: Renderer, truth: Robot, camera: CameraIntrinsics, q_id: FloatArray,
+                   rng: np.random.Generator) -> CameraCampaign:
     """Render the campaign from the true robot, add the images that must be rejected, write it
     all as PNG + joints.csv and import it again with the estimated `camera`."""
     names = [f"pose_{k:03d}.png" for k in range(len(q_id))]
-    images: list = [renderer.render(invert_transform(T), noise=NOISE_COUNTS, rng=rng)
+    images: list[NDArray[np.uint8] | bytes] = [renderer.render(invert_transform(T), noise=NOISE_COUNTS, rng=rng)
                     for T in forward_kinematics(truth, q_id)]
     q_bad, kinds = _rejects()
-    for k, (qb, kind) in enumerate(zip(q_bad, kinds)):
+    for k, (qb, kind) in enumerate(zip(q_bad, kinds, strict=True)):
         names.append(f"reject_{k}_{kind}.png")
         images.append(b"\x89PNG\r\n\x1a\n not really a PNG" if kind == "corrupt" else
                       renderer.render(invert_transform(forward_kinematics(truth, qb[None])[0]),
@@ -134,7 +158,7 @@ def image_campaign(renderer: Renderer, truth: Robot, camera: CameraIntrinsics, q
         return import_campaign(folder, BOARD, camera, n_joints=6)
 
 
-def _validation(models: dict[str, Robot], truth: Robot, q_val: np.ndarray) -> dict[str, Any]:
+def _validation(models: dict[str, Robot], truth: Robot, q_val: FloatArray) -> dict[str, Any]:
     """Position stats (mm) per model, and orientation stats (rad) under 'orientation_rad'."""
     T_true = forward_kinematics(truth, q_val)
     out: dict[str, Any] = {"orientation_rad": {}}
@@ -174,7 +198,8 @@ def run(seed: int = 0, *, n_calibration: int = 15, n_campaign: int = 30, n_valid
     # the camera's own error: each accepted image's board pose against the truth
     T_board_cam_true = forward_kinematics(truth, data.q)
     T_cam_board_true = invert_transform(T_board_cam_true)
-    dt, dr = board_pose_errors(np.stack([r.pose.T_cam_board for r in campaign.ok]), T_cam_board_true)
+    T_cam_board = np.stack([r.pose.T_cam_board for r in campaign.ok if r.pose is not None])  # every ok image has one
+    dt, dr = board_pose_errors(T_cam_board, T_cam_board_true)
     dc = np.linalg.norm(data.position - T_board_cam_true[:, :3, 3], axis=1)
 
     t = time.perf_counter()
@@ -201,7 +226,7 @@ def run(seed: int = 0, *, n_calibration: int = 15, n_campaign: int = 30, n_valid
             "std": cal.std, "n_images": len(cal.per_image_rms_px), "n_views_rendered": rendered,
         },
         "board_pose": {"translation_mm": _ms(dt), "rotation_deg": _ms(np.degrees(dr)), "camera_position_mm": _ms(dc),
-                       "distance_mm": {"min": float(distance.min()), "max": float(distance.max())}, "n": int(len(dt))},
+                       "distance_mm": {"min": float(distance.min()), "max": float(distance.max())}, "n": len(dt)},
         "validation": validation,
         "identification": {label: {"rms_mm": r.rms_mm, "fitted": len(r.fitted), "fixed": list(r.fixed),
                                    "converged": r.converged} for label, r in results.items()},
@@ -211,7 +236,7 @@ def run(seed: int = 0, *, n_calibration: int = 15, n_campaign: int = 30, n_valid
     }
 
 
-def _rejects() -> tuple[np.ndarray, list[str]]:
+def _rejects() -> tuple[FloatArray, list[str]]:
     """Joint vectors whose images must be rejected: aimed off the board, board half out of view
     (its centre at the image edge), and one pose whose file will be corrupt."""
     centre = BOARD_CENTRE
@@ -219,5 +244,5 @@ def _rejects() -> tuple[np.ndarray, list[str]]:
     target = centre + np.array([[1600.0, 0.0, 0.0], [300.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     T = look_at(eye, target, np.array([1.0, 0.0, 0.0]), np.zeros(3))
     q, ok = reach(T)
-    kinds = [k for k, good in zip(("away", "partial", "corrupt"), ok) if good]
+    kinds = [k for k, good in zip(("away", "partial", "corrupt"), ok, strict=True) if good]
     return q, kinds

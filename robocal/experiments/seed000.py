@@ -23,6 +23,7 @@ from ..library import load_robot
 from ..measure.virtual import SEED000_POSE, measure, perturb
 from ..plan import sample_regular_joints
 from ..robot import Robot
+from ..typing import FloatArray
 
 N_RANGE = tuple(range(6, 16))
 
@@ -31,29 +32,32 @@ def nominal_robot() -> Robot:
     return load_robot("puma560_mcpc")
 
 
-def _errors(model: Robot, q: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _errors(model: Robot, q: FloatArray, position: FloatArray, rotation: FloatArray
+            ) -> tuple[FloatArray, FloatArray]:
     T = forward_kinematics(model, q)
     return (np.linalg.norm(T[:, :3, 3] - position, axis=1),
             np.linalg.norm(rotation_error(rotation, T[:, :3, :3]), axis=1))
 
 
-def _ms(x: np.ndarray) -> dict[str, float]:
+def _ms(x: FloatArray) -> dict[str, float]:
     return {"mean": float(np.mean(x)), "std": float(np.std(x)), "max": float(np.max(x))}
 
 
 def run_trial(seed: int, *, sigma: tuple[float, float] = (0.5, 0.5e-3)) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     nominal = nominal_robot()
-    links = [n for n, g in zip(nominal.param_names, nominal.param_groups) if g == "link"]
+    links = [n for n, g in zip(nominal.param_names, nominal.param_groups, strict=True) if g == "link"]
     true = perturb(nominal, sigma, rng, names=links)
     q = sample_regular_joints(nominal, 25, rng)
     data = measure(true, q, SEED000_POSE, rng)
     ident, verify = data.subset(np.arange(15)), data.subset(np.arange(15, 25))
     T_true = forward_kinematics(true, verify.q)
+    R_verify = verify.rotation
+    assert R_verify is not None  # SEED000_POSE measures orientations
     rows = []
     for n in N_RANGE:
         res = identify(nominal, ident.subset(np.arange(n)), parameters="full")
-        pos, rot = _errors(res.robot, verify.q, verify.position, verify.rotation)
+        pos, rot = _errors(res.robot, verify.q, verify.position, R_verify)
         pos_t, rot_t = _errors(res.robot, verify.q, T_true[:, :3, 3], T_true[:, :3, :3])
         rows.append({
             "n": n, "position_mm": _ms(pos), "orientation_rad": _ms(rot),
@@ -61,7 +65,7 @@ def run_trial(seed: int, *, sigma: tuple[float, float] = (0.5, 0.5e-3)) -> dict[
             "O1": float(res.at_estimate.indices.get("O1", 0.0)),
             "rank": int(res.identifiability.rank), "fitted": len(res.fitted),
         })
-    pos0, rot0 = _errors(nominal, verify.q, verify.position, verify.rotation)
+    pos0, rot0 = _errors(nominal, verify.q, verify.position, R_verify)
     return {"seed": int(seed), "nominal": {"position_mm": _ms(pos0), "orientation_rad": _ms(rot0)},
             "by_n": rows}
 

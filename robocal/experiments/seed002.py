@@ -27,9 +27,10 @@ from ..identify import identify
 from ..kinematics import forward_kinematics
 from ..library import load_robot
 from ..measure.virtual import Instrument, measure, perturb
-from ..plan import plan_poses, sample_regular_joints
 from ..metrics import error_stats
+from ..plan import plan_poses, sample_regular_joints
 from ..robot import Robot
+from ..typing import FloatArray
 
 SCHEMES = ("nominal", "frames", "full", "d10", "t10", "target", "true")
 STAT_KEYS = ("mean", "rms", "std", "max", "p95", "mae_x", "mae_y", "mae_z")
@@ -40,7 +41,7 @@ def nominal_robot() -> Robot:
     return load_robot("rs010n").with_frames(tool={"z": 100.0})
 
 
-def _stats(errors: np.ndarray) -> dict[str, float]:
+def _stats(errors: FloatArray) -> dict[str, float]:
     d = error_stats(errors).as_dict()
     return {k: float(d[k]) for k in STAT_KEYS}
 

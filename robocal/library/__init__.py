@@ -32,7 +32,7 @@ def builtin_robot_names() -> tuple[str, ...]:
     return tuple(sorted(p.name[: -len(".json")] for p in folder.iterdir() if p.name.endswith(".json")))
 
 
-def load_robot(name_or_path: str | os.PathLike) -> Robot:
+def load_robot(name_or_path: str | os.PathLike[str]) -> Robot:
     """A built-in robot by name (case-insensitive) or a robot read from a file path.
 
     Raises:

@@ -15,14 +15,16 @@ Every function takes an explicit `numpy.random.Generator` (or a seed) so runs re
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Literal, Mapping, Sequence
+from typing import Literal
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .. import kinematics
 from ..robot import JointType, Robot
+from ..typing import ArrayLike, FloatArray
 from .sets import MeasurementSet
 
 #: Default parameter error σ: 0.5 mm for lengths, 0.5 mrad for angles — the size of the
@@ -36,7 +38,7 @@ def _rng(rng: RngLike) -> np.random.Generator:
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
-def sample_joints(robot: Robot, n: int, rng: RngLike, *, margin: float = 0.1) -> np.ndarray:
+def sample_joints(robot: Robot, n: int, rng: RngLike, *, margin: float = 0.1) -> FloatArray:
     """Joint vectors drawn uniformly inside the joint limits, kept `margin` away from them.
 
     Each joint's interval [lower, upper] is shrunk by `margin · (upper − lower)` at *each*
@@ -66,9 +68,10 @@ def sample_joints(robot: Robot, n: int, rng: RngLike, *, margin: float = 0.1) ->
     return _uniform(_rng(rng), lo + margin * span, hi - margin * span, int(n))
 
 
-def _uniform(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+def _uniform(rng: np.random.Generator, lo: FloatArray, hi: FloatArray, n: int) -> FloatArray:
     """(n, len(lo)) uniform draws in [lo, hi) per column."""
-    return lo + (hi - lo) * rng.random((n, lo.size))
+    draws: FloatArray = lo + (hi - lo) * rng.random((n, lo.size))
+    return draws
 
 
 def perturb(
@@ -126,7 +129,7 @@ def perturb(
     # Draw for every parameter so the errors of one parameter do not depend on `names`.
     errors = _rng(rng).standard_normal(robot.n_params) * sig
     meta = dict(robot.meta)
-    meta["perturbation"] = {nm: float(s) for nm, s, m in zip(robot.param_names, sig, mask) if m}
+    meta["perturbation"] = {nm: float(s) for nm, s, m in zip(robot.param_names, sig, mask, strict=True) if m}
     return robot.replace(params=robot.params + errors, meta=meta)
 
 
@@ -167,7 +170,7 @@ SEED000_POSE = Instrument("pose", "uniform", 0.1, 0.001)
 LASER_TRACKER = Instrument("tracker", "gaussian", 0.01, 0.0)
 
 
-def _noise(noise: str, scale: float, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+def _noise(noise: str, scale: float, shape: tuple[int, ...], rng: np.random.Generator) -> FloatArray:
     if scale == 0.0:
         return np.zeros(shape)
     if noise == "uniform":
@@ -175,7 +178,7 @@ def _noise(noise: str, scale: float, shape: tuple[int, ...], rng: np.random.Gene
     return scale * rng.standard_normal(shape)
 
 
-def measure(robot_true: Robot, q: np.ndarray, instrument: Instrument, rng: RngLike, *,
+def measure(robot_true: Robot, q: ArrayLike, instrument: Instrument, rng: RngLike, *,
             ids: Sequence[str] | None = None) -> MeasurementSet:
     """What `instrument` reads when the true robot stands at joint vectors q.
 
@@ -206,7 +209,7 @@ def measure(robot_true: Robot, q: np.ndarray, instrument: Instrument, rng: RngLi
     return MeasurementSet(q=q, position=position, rotation=rotation, ids=ids, meta=meta)
 
 
-def measure_exact(robot: Robot, q: np.ndarray, *, ids: Sequence[str] | None = None) -> MeasurementSet:
+def measure_exact(robot: Robot, q: ArrayLike, *, ids: Sequence[str] | None = None) -> MeasurementSet:
     """Noise-free pose measurements (exact FK of `robot`) at q `(N, n_joints)`."""
     q = np.asarray(q, dtype=float)
     if q.ndim != 2:
@@ -224,7 +227,7 @@ def simulate_campaign(
     rng: RngLike,
     sigma: Mapping[str, float] | tuple[float, float] | None = None,
     instrument: Instrument = SEED000_POSE,
-    q: np.ndarray | None = None,
+    q: ArrayLike | None = None,
     names: Sequence[str] | None = None,
     margin: float = 0.1,
 ) -> tuple[Robot, MeasurementSet]:
@@ -254,5 +257,6 @@ def simulate_campaign(
             raise ValueError(f"expected q with shape ({n_poses}, {robot_nominal.n_joints}), got {q.shape}")
     robot_true = perturb(robot_nominal, sigma, gen, names=names)
     if q is None:
-        q = sample_joints(robot_nominal, int(n_poses), gen, margin=margin)  # type: ignore[arg-type]
+        assert n_poses is not None  # checked on entry
+        q = sample_joints(robot_nominal, int(n_poses), gen, margin=margin)
     return robot_true, measure(robot_true, q, instrument, gen)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..chain import Chain, Motion
 
 FRAME_COMPONENTS: tuple[tuple[str, Motion], ...] = (
@@ -77,7 +79,8 @@ class ChainBuilder:
     def build(self) -> tuple[ParameterLayout, Chain, tuple[str, ...]]:
         layout = ParameterLayout(tuple(self._names), tuple(self._quantities), tuple(self._groups))
         chain = Chain(
-            motion=self._motion, param=self._param, joint=self._joint, const=self._const,
+            motion=np.array(self._motion, dtype=int), param=np.array(self._param, dtype=int),
+            joint=np.array(self._joint, dtype=int), const=np.array(self._const, dtype=float),
             n_params=len(self._names), n_joints=self.n_joints, frame_ends=tuple(self._frame_ends),
         )
         return layout, chain, tuple(self._frame_names)

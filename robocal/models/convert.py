@@ -24,13 +24,14 @@ through the frames into γ_n.
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
 from ..chain import Chain, propagate
 from ..geometry import invert_transform
 from ..robot import Convention, JointType, Robot
+from ..typing import ArrayLike, FloatArray
 
 # |sin| of the angle between consecutive axes below which they count as parallel. The
 # DH x axis must be ⟂ to both axes; when they are not exactly parallel that forces x to
@@ -43,17 +44,17 @@ _GIMBAL_TOL = 1e-12
 
 
 # --- small frame helpers ---------------------------------------------------------------
-def _rx(a: float) -> np.ndarray:
+def _rx(a: float) -> FloatArray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
-def _ry(b: float) -> np.ndarray:
+def _ry(b: float) -> FloatArray:
     c, s = np.cos(b), np.sin(b)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def euler_xyz(R: np.ndarray) -> tuple[float, float, float]:
+def euler_xyz(R: FloatArray) -> tuple[float, float, float]:
     """(a, b, c) rad with R = Rx(a)·Ry(b)·Rz(c) for one rotation `(3, 3)`.
 
     Written out (rather than scipy) so that gimbal lock (b = ±90°) is handled silently
@@ -65,19 +66,19 @@ def euler_xyz(R: np.ndarray) -> tuple[float, float, float]:
     return float(np.arctan2(-R[1, 2], R[2, 2])), b, float(np.arctan2(-R[0, 1], R[0, 0]))
 
 
-def frame_components(T: np.ndarray) -> dict[str, float]:
+def frame_components(T: FloatArray) -> dict[str, float]:
     """6-parameter frame {x, y, z, rx, ry, rz} (mm, rad) of T = Trans·Rx·Ry·Rz, `(4, 4)`."""
     rx, ry, rz = euler_xyz(T[:3, :3])
     x, y, z = (float(v) for v in T[:3, 3])
     return {"x": x, "y": y, "z": z, "rx": rx, "ry": ry, "rz": rz}
 
 
-def _signed_angle(u: np.ndarray, v: np.ndarray, axis: np.ndarray) -> float:
+def _signed_angle(u: FloatArray, v: FloatArray, axis: FloatArray) -> float:
     """Angle from u to v about `axis` (all unit, u and v ⟂ axis), rad."""
     return float(np.arctan2(np.cross(u, v) @ axis, u @ v))
 
 
-def frames_at(robot: Robot, q: np.ndarray) -> dict[str, np.ndarray]:
+def frames_at(robot: Robot, q: ArrayLike) -> dict[str, FloatArray]:
     """Named frames (`robot.frame_names`) at joint vector q `(n,)`: name -> `(4, 4)` world, mm.
 
     Two names can mark the same motion index (the last link and "flange"); a kernel that
@@ -88,19 +89,20 @@ def frames_at(robot: Robot, q: np.ndarray) -> dict[str, np.ndarray]:
     frames = propagate(chain, robot.params, np.asarray(q, dtype=float).reshape(1, -1)).frames[0]
     ends = chain.frame_ends
     if frames.shape[0] == len(ends):
-        return dict(zip(robot.frame_names, frames))
+        return dict(zip(robot.frame_names, frames, strict=True))
     distinct = sorted(set(ends))
-    return {nm: frames[distinct.index(k)] for nm, k in zip(robot.frame_names, ends)}
+    return {nm: frames[distinct.index(k)] for nm, k in zip(robot.frame_names, ends, strict=True)}
 
 
-def frame_before_motion(chain: Chain, params: np.ndarray, k: int) -> np.ndarray:
+def frame_before_motion(chain: Chain, params: FloatArray, k: int) -> FloatArray:
     """World transform `(4, 4)` of the frame motion k acts in, at q = 0 (kernel FK of the prefix)."""
     prefix = Chain(motion=chain.motion[:k], param=chain.param[:k], joint=chain.joint[:k],
                    const=chain.const[:k], n_params=chain.n_params, n_joints=chain.n_joints)
-    return propagate(prefix, params, np.zeros((1, chain.n_joints))).T[0]
+    T_world_frame: FloatArray = propagate(prefix, params, np.zeros((1, chain.n_joints))).T[0]
+    return T_world_frame
 
 
-def joint_axes(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+def joint_axes(robot: Robot) -> tuple[FloatArray, FloatArray]:
     """Joint axis lines at q = 0: (points `(n, 3)` mm, unit directions `(n, 3)`), world frame.
 
     Raises:
@@ -194,7 +196,7 @@ def to_dh(robot: Robot) -> Robot:
     for i in range(1, n):
         u, v = z_prev, dirs[i]            # axes i and i+1 (v = z_i)
         c = np.cross(u, v)
-        sin_uv = np.linalg.norm(c)
+        sin_uv = float(np.linalg.norm(c))
         w = points[i] - o_prev
         if sin_uv < PARALLEL_TOL:
             # Parallel: the normal through o_{i-1}, so d_i = 0; coincident axes keep x.

@@ -26,14 +26,18 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
+
+from ...typing import ArrayLike, FloatArray
 
 BLACK, WHITE = 0.08, 0.92  # printed reflectances (of full scale)
 
 
-class DetectionStatus(str, enum.Enum):
+class DetectionStatus(str, enum.Enum):  # noqa: UP042 — StrEnum would change str() and f-strings
     """What happened to one image."""
 
     OK = "ok"
@@ -55,7 +59,7 @@ class Detection:
     """
 
     status: DetectionStatus
-    image_points: np.ndarray | None = None
+    image_points: FloatArray | None = None
     reason: str = ""
 
     @property
@@ -63,7 +67,7 @@ class Detection:
         return self.status is DetectionStatus.OK
 
 
-def _gray(image: np.ndarray) -> np.ndarray:
+def _gray(image: ArrayLike) -> NDArray[np.uint8]:
     img = np.asarray(image)
     if img.ndim == 3 and img.shape[2] in (3, 4):
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
@@ -100,32 +104,35 @@ class _GridBoard:
         return int(self.cols * self.rows)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Chessboard(_GridBoard):
     """A chessboard with `cols` × `rows` inner corners and squares of `square` mm.
 
     Attributes:
         cols, rows: inner corners per row / per column (OpenCV's patternSize = (cols, rows)).
         square: side of one square, mm.
-        margin: white border around the squares, mm (default one square).
+        margin: white border around the squares, mm (default, None: one square).
     """
 
     cols: int
     rows: int
     square: float
-    margin: float | None = None
+    margin: float
 
-    def __post_init__(self) -> None:
+    def __init__(self, cols: int, rows: int, square: float, margin: float | None = None) -> None:
+        object.__setattr__(self, "cols", cols)
+        object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "square", square)
         _grid(self.cols, self.rows, 2)
         if (self.cols + self.rows) % 2 == 0:
             raise ValueError(f"a {self.cols}x{self.rows} chessboard (cols + rows even) looks the same turned by "
                              f"180°, so its pose would be ambiguous: use one even and one odd count, e.g. 9x6")
         _positive(square=self.square)
-        object.__setattr__(self, "margin", float(self.square if self.margin is None else self.margin))
+        object.__setattr__(self, "margin", float(self.square if margin is None else margin))
         if self.margin < 0:
             raise ValueError(f"expected margin >= 0 mm, got {self.margin}")
 
-    def object_points(self) -> np.ndarray:
+    def object_points(self) -> FloatArray:
         """(M, 3) inner corners in the board frame, mm, in detection order."""
         j, i = np.mgrid[0:self.rows, 0:self.cols]
         return np.stack([i.ravel() * self.square, j.ravel() * self.square, np.zeros(i.size)], axis=1)
@@ -135,7 +142,7 @@ class Chessboard(_GridBoard):
         s, m = self.square, self.margin
         return (-s - m, self.cols * s + m, -s - m, self.rows * s + m)
 
-    def reflectance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def reflectance(self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]) -> NDArray[np.float32]:
         """Printed grey level (0..1) at board points x, y (mm, same shape); NaN off the paper."""
         ix = np.floor(x * np.float32(1.0 / self.square)).astype(np.int32)
         iy = np.floor(y * np.float32(1.0 / self.square)).astype(np.int32)
@@ -147,7 +154,7 @@ class Chessboard(_GridBoard):
         out[~paper] = np.nan
         return out
 
-    def detect(self, image: np.ndarray) -> Detection:
+    def detect(self, image: ArrayLike) -> Detection:
         """Inner corners, refined by `cv2.cornerSubPix` and put in the printed order.
 
         1. A quick census (`findChessboardCornersSBWithMeta`, a 3 × 3 pattern or larger, on
@@ -190,7 +197,7 @@ class Chessboard(_GridBoard):
         pts = cv2.cornerSubPix(gray, grid.reshape(-1, 1, 2), (half, half), (-1, -1), criteria)
         return Detection(DetectionStatus.OK, self._oriented(gray, pts.reshape(-1, 2).astype(float)))
 
-    def _oriented(self, gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    def _oriented(self, gray: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
         """Corners in the printed order: the square before corner 0 must image black."""
         obj = self.object_points()[:, :2]
         H, _ = cv2.findHomography(obj, pts)
@@ -205,7 +212,7 @@ class Chessboard(_GridBoard):
         return pts.reshape(self.rows, self.cols, 2)[::-1, ::-1].reshape(-1, 2).copy()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class CircleGrid(_GridBoard):
     """OpenCV's asymmetric circle grid: `rows` rows of `cols` black dots on white.
 
@@ -213,25 +220,29 @@ class CircleGrid(_GridBoard):
         cols: dots per row; rows: number of rows (patternSize = (cols, rows)).
         spacing: row pitch and half the in-row pitch, mm.
         diameter: dot diameter, mm (< spacing, so dots of neighbouring rows stay apart).
-        margin: white border beyond the outermost dot centres, mm (default 1.5 spacings).
+        margin: white border beyond the outermost dot centres, mm (default, None: 1.5 spacings).
     """
 
     cols: int
     rows: int
     spacing: float
     diameter: float
-    margin: float | None = None
+    margin: float
 
-    def __post_init__(self) -> None:
+    def __init__(self, cols: int, rows: int, spacing: float, diameter: float, margin: float | None = None) -> None:
+        object.__setattr__(self, "cols", cols)
+        object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "spacing", spacing)
+        object.__setattr__(self, "diameter", diameter)
         _grid(self.cols, self.rows, 2)
         _positive(spacing=self.spacing, diameter=self.diameter)
         if self.diameter >= self.spacing:
             raise ValueError(f"expected dot diameter < spacing, got {self.diameter} and {self.spacing} mm")
-        object.__setattr__(self, "margin", float(1.5 * self.spacing if self.margin is None else self.margin))
+        object.__setattr__(self, "margin", float(1.5 * self.spacing if margin is None else margin))
         if self.margin < self.diameter / 2:
             raise ValueError(f"expected margin >= dot radius {self.diameter / 2} mm, got {self.margin}")
 
-    def object_points(self) -> np.ndarray:
+    def object_points(self) -> FloatArray:
         """(M, 3) dot centres in the board frame, mm, in detection order."""
         j, i = np.mgrid[0:self.rows, 0:self.cols]
         x = (2 * i + j % 2) * self.spacing
@@ -243,7 +254,7 @@ class CircleGrid(_GridBoard):
         x_max = (2 * (self.cols - 1) + (1 if self.rows > 1 else 0)) * self.spacing
         return (-m, x_max + m, -m, (self.rows - 1) * self.spacing + m)
 
-    def reflectance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def reflectance(self, x: NDArray[np.floating[Any]], y: NDArray[np.floating[Any]]) -> NDArray[np.float32]:
         """Printed grey level (0..1) at board points x, y (mm); NaN off the paper."""
         s = self.spacing
         j = np.round(y / s)          # a dot's row: |y − j·s| ≤ r < s/2
@@ -255,12 +266,12 @@ class CircleGrid(_GridBoard):
         paper = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         return np.where(paper, np.where(dot, BLACK, WHITE), np.nan).astype(np.float32)
 
-    def detect(self, image: np.ndarray) -> Detection:
+    def detect(self, image: ArrayLike) -> Detection:
         """Dot centres by `cv2.findCirclesGrid` (asymmetric grid; the order is unambiguous)."""
         gray = _gray(image)
-        params = cv2.SimpleBlobDetector_Params()
+        params = cv2.SimpleBlobDetector.Params()
         params.minArea, params.maxArea = 10.0, float(gray.size) / 20.0
-        detector = cv2.SimpleBlobDetector_create(params)
+        detector = cv2.SimpleBlobDetector.create(params)
         found, centres = cv2.findCirclesGrid(gray, self.pattern_size, flags=cv2.CALIB_CB_ASYMMETRIC_GRID,
                                              blobDetector=detector)
         if not found or centres is None:

@@ -19,13 +19,15 @@ the reprojection error is reported per image as the RMS pixel distance of its po
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TypedDict
 
 import cv2
 import numpy as np
 
 from ...geometry import check_shape, make_transform
+from ...typing import ArrayLike, FloatArray, IntArray
 
 #: Distortion models the calibration can fit: which of (k1, k2, p1, p2, k3) are free.
 DISTORTION_MODELS = {
@@ -35,6 +37,22 @@ DISTORTION_MODELS = {
     "k1k2p1p2": cv2.CALIB_FIX_K3,
 }
 _UNDISTORT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+class IntrinsicsDict(TypedDict):
+    """`CameraIntrinsics.as_dict()`: px for fx … cy, width, height; k1 … k3 dimensionless."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    k1: float
+    k2: float
+    p1: float
+    p2: float
+    k3: float
 
 
 @dataclass(frozen=True)
@@ -66,7 +84,8 @@ class CameraIntrinsics:
         if len(dist) < 5:
             dist = dist + (0.0,) * (5 - len(dist))
         if len(dist) != 5 or not np.isfinite(dist).all() or not np.isfinite([self.cx, self.cy]).all():
-            raise ValueError(f"expected finite cx, cy and dist = (k1, k2, p1, p2, k3), got {self.cx}, {self.cy}, {self.dist}")
+            raise ValueError(f"expected finite cx, cy and dist = (k1, k2, p1, p2, k3), "
+                             f"got {self.cx}, {self.cy}, {self.dist}")
         for name in ("fx", "fy", "cx", "cy"):
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "width", int(self.width))
@@ -74,8 +93,8 @@ class CameraIntrinsics:
         object.__setattr__(self, "dist", dist)
 
     @classmethod
-    def from_opencv(cls, camera_matrix: np.ndarray, dist_coeffs: np.ndarray, image_size: tuple[int, int]
-                    ) -> "CameraIntrinsics":
+    def from_opencv(cls, camera_matrix: ArrayLike, dist_coeffs: ArrayLike, image_size: tuple[int, int]
+                    ) -> CameraIntrinsics:
         """From OpenCV's 3×3 matrix, distortion vector (≥ 5 used, extra terms must be 0) and (width, height)."""
         K = np.asarray(camera_matrix, dtype=float)
         d = np.asarray(dist_coeffs, dtype=float).ravel()
@@ -86,12 +105,12 @@ class CameraIntrinsics:
         return cls(K[0, 0], K[1, 1], K[0, 2], K[1, 2], int(image_size[0]), int(image_size[1]), tuple(d[:5]))
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> FloatArray:
         """(3, 3) camera matrix K, px."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
-    def dist_coeffs(self) -> np.ndarray:
+    def dist_coeffs(self) -> FloatArray:
         """(5,) OpenCV distortion vector (k1, k2, p1, p2, k3)."""
         return np.array(self.dist)
 
@@ -108,13 +127,13 @@ class CameraIntrinsics:
         """(width, height), px — OpenCV's order."""
         return self.width, self.height
 
-    def project(self, p_cam: np.ndarray) -> np.ndarray:
+    def project(self, p_cam: ArrayLike) -> FloatArray:
         """Pixels of camera-frame points: (..., 3) mm -> (..., 2) px (`cv2.projectPoints`)."""
         p = check_shape("p_cam", p_cam, (3,))
         uv, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.matrix, self.dist_coeffs)
-        return uv.reshape(p.shape[:-1] + (2,))
+        return np.asarray(uv, dtype=float).reshape(p.shape[:-1] + (2,))  # float64 already: no copy
 
-    def normalized(self, uv: np.ndarray) -> np.ndarray:
+    def normalized(self, uv: ArrayLike) -> FloatArray:
         """Undistorted normalized coordinates (x, y) = (X/Z, Y/Z) of pixels: (..., 2) px -> (..., 2).
 
         `cv2.undistortPoints` with 50 fixed-point iterations (tolerance 1e-12); OpenCV's default
@@ -123,16 +142,16 @@ class CameraIntrinsics:
         """
         uv = check_shape("uv", uv, (2,))
         xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.matrix, self.dist_coeffs, criteria=_UNDISTORT)
-        return xy.reshape(uv.shape)
+        return np.asarray(xy, dtype=float).reshape(uv.shape)  # float64 already: no copy
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> IntrinsicsDict:
         """JSON-ready: fx, fy, cx, cy (px), k1, k2, p1, p2, k3, width, height."""
-        d = dict(fx=self.fx, fy=self.fy, cx=self.cx, cy=self.cy, width=self.width, height=self.height)
-        d.update(zip(("k1", "k2", "p1", "p2", "k3"), self.dist))
-        return d
+        k1, k2, p1, p2, k3 = self.dist
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width,
+                "height": self.height, "k1": k1, "k2": k2, "p1": p1, "p2": p2, "k3": k3}
 
 
-def project_board(intrinsics: CameraIntrinsics, T_cam_board: np.ndarray, p_board: np.ndarray) -> np.ndarray:
+def project_board(intrinsics: CameraIntrinsics, T_cam_board: ArrayLike, p_board: ArrayLike) -> FloatArray:
     """Pixels of board points seen from poses: T_cam_board (N, 4, 4) mm, p_board (M, 3) mm -> (N, M, 2) px."""
     T = check_shape("T_cam_board", T_cam_board, (4, 4)).reshape(-1, 4, 4)
     p = check_shape("p_board", p_board, (3,)).reshape(-1, 3)
@@ -140,8 +159,8 @@ def project_board(intrinsics: CameraIntrinsics, T_cam_board: np.ndarray, p_board
     return intrinsics.project(p_cam)
 
 
-def reprojection_rms(intrinsics: CameraIntrinsics, T_cam_board: np.ndarray, p_board: np.ndarray,
-                     image_points: Sequence[np.ndarray]) -> np.ndarray:
+def reprojection_rms(intrinsics: CameraIntrinsics, T_cam_board: ArrayLike, p_board: ArrayLike,
+                     image_points: Sequence[ArrayLike]) -> FloatArray:
     """Per-image RMS pixel distance between detected and projected points, (N,) px.
 
     Args:
@@ -162,7 +181,7 @@ def reprojection_rms(intrinsics: CameraIntrinsics, T_cam_board: np.ndarray, p_bo
     return out
 
 
-def transform_from_rvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+def transform_from_rvec(rvec: ArrayLike, tvec: ArrayLike) -> FloatArray:
     """OpenCV's (rvec rad, tvec mm) of one pose -> (4, 4) transform."""
     R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
     return make_transform(R, np.asarray(tvec, dtype=float).reshape(3))
@@ -183,17 +202,17 @@ class IntrinsicCalibration:
 
     intrinsics: CameraIntrinsics
     rms_px: float
-    per_image_rms_px: np.ndarray
-    T_cam_board: np.ndarray
-    std: dict
+    per_image_rms_px: FloatArray
+    T_cam_board: FloatArray
+    std: dict[str, float]
     flags: int
 
-    def worst_images(self, threshold_px: float) -> np.ndarray:
+    def worst_images(self, threshold_px: float) -> IntArray:
         """Indices of images whose RMS exceeds `threshold_px` (candidates to drop and re-run)."""
         return np.nonzero(self.per_image_rms_px > threshold_px)[0]
 
 
-def calibrate_intrinsics(p_board: np.ndarray, image_points: Sequence[np.ndarray], image_size: tuple[int, int], *,
+def calibrate_intrinsics(p_board: ArrayLike, image_points: Sequence[ArrayLike], image_size: tuple[int, int], *,
                          model: str = "k1k2", guess: CameraIntrinsics | None = None) -> IntrinsicCalibration:
     """Zhang calibration of one camera from views of a planar board.
 
@@ -228,8 +247,8 @@ def calibrate_intrinsics(p_board: np.ndarray, image_points: Sequence[np.ndarray]
     rms, K, d, rvecs, tvecs, std_in, _, _ = cv2.calibrateCameraExtended(
         obj, img, tuple(int(s) for s in image_size), K0, d0, flags=flags, criteria=criteria)
     intr = CameraIntrinsics.from_opencv(K, d.ravel()[:5], image_size)
-    T = np.stack([transform_from_rvec(r, t) for r, t in zip(rvecs, tvecs)])
+    T = np.stack([transform_from_rvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
     per_image = reprojection_rms(intr, T, p, [i.reshape(-1, 2) for i in img])
     s = np.asarray(std_in, dtype=float).ravel()
-    std = dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"), s[:9].tolist()))
+    std = dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"), s[:9].tolist(), strict=True))
     return IntrinsicCalibration(intr, float(rms), per_image, T, std, int(flags))

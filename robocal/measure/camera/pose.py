@@ -27,8 +27,9 @@ in the board frame (position mm, world-frame rotation vector rad) by finite diff
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -36,6 +37,7 @@ import numpy as np
 from ... import kinematics
 from ...geometry import check_shape, invert_transform, make_transform, rotation_error, xyz_rxyz_from_frame
 from ...robot import Robot
+from ...typing import ArrayLike, FloatArray
 from ..sets import MeasurementSet
 from .model import CameraIntrinsics, transform_from_rvec
 
@@ -55,12 +57,12 @@ class BoardPose:
             then world(board)-frame rotation vector (rad).
     """
 
-    T_cam_board: np.ndarray
+    T_cam_board: FloatArray
     rms_px: float
-    covariance: np.ndarray
+    covariance: FloatArray
 
     @property
-    def T_board_cam(self) -> np.ndarray:
+    def T_board_cam(self) -> FloatArray:
         return invert_transform(self.T_cam_board)
 
     @property
@@ -74,12 +76,12 @@ class BoardPose:
         return float(np.sqrt(np.trace(self.covariance[3:, 3:]) / 3.0))
 
 
-def _camera_in_board(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+def _camera_in_board(rvec: ArrayLike, tvec: ArrayLike) -> FloatArray:
     """(4, 4) T_board_cam of OpenCV's (rvec, tvec)."""
     return invert_transform(transform_from_rvec(rvec, tvec))
 
 
-def estimate_board_pose(intrinsics: CameraIntrinsics, p_board: np.ndarray, image_points: np.ndarray, *,
+def estimate_board_pose(intrinsics: CameraIntrinsics, p_board: ArrayLike, image_points: ArrayLike, *,
                         max_rms_px: float = 1.0) -> BoardPose:
     """Board pose from one image's detected points.
 
@@ -121,7 +123,7 @@ def estimate_board_pose(intrinsics: CameraIntrinsics, p_board: np.ndarray, image
     return BoardPose(transform_from_rvec(rvec, tvec), rms, _propagate(rvec.ravel(), tvec.ravel(), cov_rt))
 
 
-def _propagate(rvec: np.ndarray, tvec: np.ndarray, cov_rt: np.ndarray) -> np.ndarray:
+def _propagate(rvec: ArrayLike, tvec: ArrayLike, cov_rt: FloatArray) -> FloatArray:
     """Covariance of (position, rotation vector) of T_board_cam from that of (rvec, tvec)."""
     T0 = _camera_in_board(rvec, tvec)
     x0 = np.concatenate([rvec, tvec])
@@ -136,7 +138,7 @@ def _propagate(rvec: np.ndarray, tvec: np.ndarray, cov_rt: np.ndarray) -> np.nda
     return F @ cov_rt @ F.T
 
 
-def board_pose_errors(T_measured: np.ndarray, T_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def board_pose_errors(T_measured: ArrayLike, T_true: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """(translation error (N,) mm, rotation error (N,) rad) between two batches of (N, 4, 4) poses."""
     T_measured = check_shape("T_measured", T_measured, (4, 4)).reshape(-1, 4, 4)
     T_true = check_shape("T_true", T_true, (4, 4)).reshape(-1, 4, 4)
@@ -147,9 +149,9 @@ def board_pose_errors(T_measured: np.ndarray, T_true: np.ndarray) -> tuple[np.nd
     return dt, dr
 
 
-def pose_measurements(q: np.ndarray, T_world_tcp: np.ndarray, *, ids: Sequence[str] | None = None,
+def pose_measurements(q: ArrayLike, T_world_tcp: ArrayLike, *, ids: ArrayLike | None = None,
                       position_sigma_mm: float | None = None, rotation_sigma_rad: float | None = None,
-                      meta: dict | None = None) -> MeasurementSet:
+                      meta: Mapping[str, Any] | None = None) -> MeasurementSet:
     """A 6D MeasurementSet from measured TCP poses.
 
     Args:
@@ -169,8 +171,8 @@ def pose_measurements(q: np.ndarray, T_world_tcp: np.ndarray, *, ids: Sequence[s
     return MeasurementSet(q=q, position=T[:, :3, 3], rotation=T[:, :3, :3], ids=ids, meta=info)
 
 
-def camera_measurements(q: np.ndarray, poses: Sequence[BoardPose], *, ids: Sequence[str] | None = None,
-                        meta: dict | None = None) -> MeasurementSet:
+def camera_measurements(q: ArrayLike, poses: Sequence[BoardPose], *, ids: ArrayLike | None = None,
+                        meta: Mapping[str, Any] | None = None) -> MeasurementSet:
     """Flange-camera campaign -> MeasurementSet of T_board_cam (world = board, TCP = camera).
 
     The declared noise is the RMS over poses of each pose's PnP σ (`BoardPose`).
@@ -185,7 +187,7 @@ def camera_measurements(q: np.ndarray, poses: Sequence[BoardPose], *, ids: Seque
                              rotation_sigma_rad=sr if sr > 0 else None, meta=info)
 
 
-def hand_eye(T_base_flange: np.ndarray, T_world_tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def hand_eye(T_base_flange: ArrayLike, T_world_tcp: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """Closed-form robot–world hand–eye: solve A_k·X = Y·B_k (see the module docstring).
 
     Args:
@@ -223,11 +225,12 @@ def hand_eye(T_base_flange: np.ndarray, T_world_tcp: np.ndarray) -> tuple[np.nda
     return T_flange_tcp, invert_transform(T_base_world)
 
 
-def _nearest_rotation(M: np.ndarray) -> np.ndarray:
+def _nearest_rotation(M: FloatArray) -> FloatArray:
     """The rotation closest to M in the Frobenius norm (orthogonal Procrustes)."""
     U, _, Vt = np.linalg.svd(M)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+    R: FloatArray = U @ D @ Vt
+    return R
 
 
 def with_hand_eye(robot: Robot, data: MeasurementSet) -> Robot:
@@ -238,11 +241,11 @@ def with_hand_eye(robot: Robot, data: MeasurementSet) -> Robot:
     """
     if data.rotation is None:
         raise ValueError("hand-eye needs 6D measurements (rotation), got a position-only set")
-    zero = {c: 0.0 for c in ("x", "y", "z", "rx", "ry", "rz")}
+    zero = dict.fromkeys(("x", "y", "z", "rx", "ry", "rz"), 0.0)
     bare = robot.with_frames(base=zero, tool=zero)
     T_base_flange = kinematics.forward_kinematics(bare, data.q)
     T_tool, T_base = hand_eye(T_base_flange, make_transform(data.rotation, data.position))
     (tx, rx), (bx, bry) = xyz_rxyz_from_frame(T_tool), xyz_rxyz_from_frame(T_base)
     names = ("x", "y", "z", "rx", "ry", "rz")
-    return robot.with_frames(base=dict(zip(names, np.concatenate([bx, bry]))),
-                             tool=dict(zip(names, np.concatenate([tx, rx]))))
+    return robot.with_frames(base=dict(zip(names, np.concatenate([bx, bry]), strict=True)),
+                             tool=dict(zip(names, np.concatenate([tx, rx]), strict=True)))

@@ -26,22 +26,24 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from ...geometry import check_shape
+from ...typing import ArrayLike, FloatArray
 from .board import Board
 from .model import CameraIntrinsics
 
 BACKGROUND = 0.30  # reflectance of what is behind the board (a grey table)
 
 
-def corner_rays(intrinsics: CameraIntrinsics) -> np.ndarray:
+def corner_rays(intrinsics: CameraIntrinsics) -> FloatArray:
     """(H+1, W+1, 2) undistorted normalized coordinates of the pixel corners (u ± ½, v ± ½), exact."""
     W, H = intrinsics.image_size
     u, v = np.meshgrid(np.arange(W + 1.0) - 0.5, np.arange(H + 1.0) - 0.5)
     return intrinsics.normalized(np.stack([u, v], axis=-1))
 
 
-def subpixel_offsets(supersample: int, n_patterns: int = 64, seed: int = 0) -> np.ndarray:
+def subpixel_offsets(supersample: int, n_patterns: int = 64, seed: int = 0) -> NDArray[np.float32]:
     """(n_patterns, 2, s²) float32 sub-pixel sample positions (fx, fy) ∈ [0, 1)² inside a pixel,
     measured from its top-left corner: one uniform position in each of the s² strata.
 
@@ -75,8 +77,8 @@ class Renderer:
     supersample: int = 6
     light: float = 255.0
     blur_px: float = 0.0
-    _corners: np.ndarray = field(init=False, repr=False)
-    _offsets: np.ndarray = field(init=False, repr=False)
+    _corners: NDArray[np.float32] = field(init=False, repr=False)
+    _offsets: NDArray[np.float32] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.light) or self.light <= 0 or not np.isfinite(self.blur_px) or self.blur_px < 0:
@@ -84,7 +86,7 @@ class Renderer:
         self._offsets = subpixel_offsets(self.supersample)
         self._corners = corner_rays(self.intrinsics).astype(np.float32)
 
-    def subpixel_rays(self, pixels: np.ndarray) -> np.ndarray:
+    def subpixel_rays(self, pixels: ArrayLike) -> NDArray[np.float32]:
         """(K, s², 2) normalized coordinates of the sub-pixel samples of flat pixel indices (K,):
         bilinear between the pixel's four exact corner rays,
         r = r00 + fx·(r10 − r00) + fy·(r01 − r00) + fx·fy·(r11 − r10 − r01 + r00)."""
@@ -103,18 +105,19 @@ class Renderer:
             out[..., d] = r00[:, d, None] + fx * a1 + fy * a2 + fxy * a3
         return out
 
-    def _lookup(self, H_board_ray: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    def _lookup(self, H_board_ray: FloatArray, rays: NDArray[np.float32]) -> NDArray[np.float32]:
         """Reflectance where rays (..., 2) meet the board; BACKGROUND off the paper or behind."""
         if rays.size == 0:                      # cv2.perspectiveTransform returns None for no points
             return np.zeros(rays.shape[:-1], dtype=np.float32)
         h = H_board_ray
         front = (h[2, 0] * rays[..., 0] + h[2, 1] * rays[..., 1] + h[2, 2]) > 0
         board = cv2.perspectiveTransform(np.ascontiguousarray(rays, dtype=np.float32).reshape(-1, 1, 2), h)
-        board = board.reshape(rays.shape)
-        refl = self.board.reflectance(board[..., 0], board[..., 1])
-        return np.where(front & np.isfinite(refl), refl, np.float32(BACKGROUND))
+        xy = np.asarray(board, dtype=np.float32).reshape(rays.shape)  # float32 already: no copy
+        refl = self.board.reflectance(xy[..., 0], xy[..., 1])
+        seen: NDArray[np.float32] = np.where(front & np.isfinite(refl), refl, np.float32(BACKGROUND))
+        return seen
 
-    def reflectance(self, T_cam_board: np.ndarray) -> np.ndarray:
+    def reflectance(self, T_cam_board: ArrayLike) -> NDArray[np.float32]:
         """(H, W) float32 mean reflectance per pixel for one board pose (4, 4) mm, noise-free.
 
         Pixels whose four corners see the same grey, and whose neighbours do too, are uniform
@@ -135,8 +138,8 @@ class Renderer:
         out.reshape(-1)[idx] = self._lookup(H_board_ray, self.subpixel_rays(idx)).mean(axis=1)
         return out
 
-    def render(self, T_cam_board: np.ndarray, *, noise: float = 1.0,
-               rng: np.random.Generator | int | None = None) -> np.ndarray:
+    def render(self, T_cam_board: ArrayLike, *, noise: float = 1.0,
+               rng: np.random.Generator | int | None = None) -> NDArray[np.uint8]:
         """One 8-bit grey image (H, W) of the board at `T_cam_board` (4, 4) mm.
 
         Args:
@@ -145,14 +148,15 @@ class Renderer:
         """
         img = self.reflectance(T_cam_board) * np.float32(self.light)
         if self.blur_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), self.blur_px)
+            img = np.asarray(cv2.GaussianBlur(img, (0, 0), self.blur_px), dtype=np.float32)  # float32: no copy
         if noise > 0:
             gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
             img += gen.standard_normal(img.shape, dtype=np.float32) * np.float32(noise)
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        image: NDArray[np.uint8] = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        return image
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray, roll: np.ndarray | float = 0.0) -> np.ndarray:
+def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike, roll: ArrayLike = 0.0) -> FloatArray:
     """Camera poses `T_world_cam` (..., 4, 4) looking from `eye` at `target` (both (..., 3) mm).
 
     The camera's z axis points at the target and its y axis (image down) along −up made

@@ -16,13 +16,14 @@ The base frame of the identification is then T_left_base and the tool frame T_fl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import cv2
 import numpy as np
 
 from ...geometry import check_shape, kabsch, transform_points
+from ...typing import ArrayLike, FloatArray
 from .model import CameraIntrinsics, transform_from_rvec
 
 
@@ -37,7 +38,7 @@ class StereoRig:
 
     left: CameraIntrinsics
     right: CameraIntrinsics
-    T_right_left: np.ndarray
+    T_right_left: FloatArray
 
     def __post_init__(self) -> None:
         T = check_shape("T_right_left", self.T_right_left, (4, 4))
@@ -49,7 +50,7 @@ class StereoRig:
     def baseline_mm(self) -> float:
         return float(np.linalg.norm(self.T_right_left[:3, 3]))
 
-    def triangulate(self, uv_left: np.ndarray, uv_right: np.ndarray) -> np.ndarray:
+    def triangulate(self, uv_left: ArrayLike, uv_right: ArrayLike) -> FloatArray:
         """3D points in the left camera frame from matched pixels: (M, 2), (M, 2) px -> (M, 3) mm."""
         uv_left = check_shape("uv_left", uv_left, (2,)).reshape(-1, 2)
         uv_right = check_shape("uv_right", uv_right, (2,)).reshape(-1, 2)
@@ -60,9 +61,10 @@ class StereoRig:
         P_left = np.hstack([np.eye(3), np.zeros((3, 1))])
         P_right = self.T_right_left[:3, :]
         X = cv2.triangulatePoints(P_left, P_right, xl, xr)
-        return (X[:3] / X[3]).T
+        p_left: FloatArray = (X[:3] / X[3]).T
+        return p_left
 
-    def board_pose(self, p_board: np.ndarray, uv_left: np.ndarray, uv_right: np.ndarray) -> tuple[np.ndarray, float]:
+    def board_pose(self, p_board: ArrayLike, uv_left: ArrayLike, uv_right: ArrayLike) -> tuple[FloatArray, float]:
         """(T_left_board (4, 4) mm, RMS of the rigid fit mm) from one pair's detected board points."""
         p_board = check_shape("p_board", p_board, (3,)).reshape(-1, 3)
         p_left = self.triangulate(uv_left, uv_right)
@@ -79,10 +81,10 @@ class StereoCalibration:
 
     rig: StereoRig
     rms_px: float
-    per_view_rms_px: np.ndarray
+    per_view_rms_px: FloatArray
 
 
-def calibrate_stereo(p_board: np.ndarray, points_left: Sequence[np.ndarray], points_right: Sequence[np.ndarray],
+def calibrate_stereo(p_board: ArrayLike, points_left: Sequence[ArrayLike], points_right: Sequence[ArrayLike],
                      left: CameraIntrinsics, right: CameraIntrinsics) -> StereoCalibration:
     """T_right_left from N ≥ 3 views of the board seen by both cameras (intrinsics held fixed).
 
@@ -95,7 +97,7 @@ def calibrate_stereo(p_board: np.ndarray, points_left: Sequence[np.ndarray], poi
     if len(points_left) != len(points_right) or len(points_left) < 3:
         raise ValueError(f"expected N >= 3 matched views, got {len(points_left)} left and {len(points_right)} right")
     img_l, img_r = [], []
-    for k, (a, b) in enumerate(zip(points_left, points_right)):
+    for k, (a, b) in enumerate(zip(points_left, points_right, strict=True)):
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         if a.shape != (len(p), 2) or b.shape != (len(p), 2):
             raise ValueError(f"view {k}: expected ({len(p)}, 2) points in each image, got {a.shape} and {b.shape}")
