@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Iterator
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 from robocal.compensate import controller_table_csv, correct_targets
 from robocal.geometry import frame_from_xyz_rxyz, xyz_rxyz_from_frame
 from robocal.ik import inverse_kinematics
+from robocal.io.csvtable import read_csv_rows
 from robocal.io.robot_file import robot_to_dict
 from robocal.kinematics import forward_kinematics
 from robocal.plan import sample_regular_joints
@@ -95,27 +96,35 @@ def compensated_targets(session: Session, *, settings: Settings, run_id: int, fi
 
 
 def _read_targets(text: str, n_joints: int) -> tuple[list[str], np.ndarray, np.ndarray | None]:
-    """(ids, (N, 6) x y z rx ry rz, (N, n) joints or None) from CSV with a header (or none)."""
-    rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text)), start=1) if any(c.strip() for c in r)]
+    """(ids, (N, 6) x y z rx ry rz, (N, n) joints or None) from CSV with a header (or none).
+
+    Read with robocal's bounded CSV reader (line and cell lengths; a bare CR ends a line, as
+    everywhere), lazily: past `MAX_TARGETS` rows the rest is only counted."""
+    lines = _target_rows(text)
+    first = next(lines, None)
     expected = ",".join(TARGET_COLUMNS)
-    if not rows:
+    if first is None:
         raise BadInput(f"file: no target rows; expected CSV with columns {expected}")
-    header = [c.strip().lower() for c in rows[0][1]]
+    header = [c.strip().lower() for c in first[1]]
     joints = [f"q{j + 1}" for j in range(n_joints)]
+    rows = []
     if set(TARGET_COLUMNS) <= set(header):
         given = [c for c in joints if c in header]
         if given and len(given) != n_joints:
-            raise BadInput(f"line {rows[0][0]}: expected all of {','.join(joints)} or none, got {','.join(given)}")
+            raise BadInput(f"line {first[0]}: expected all of {','.join(joints)} or none, got {','.join(given)}")
         names = [*TARGET_COLUMNS, *given]
-        cols, rows = [header.index(c) for c in names], rows[1:]
+        cols = [header.index(c) for c in names]
     elif len(header) == len(TARGET_COLUMNS) and _number(header[1]) is not None:
-        names, cols = list(TARGET_COLUMNS), list(range(len(TARGET_COLUMNS)))
+        names, cols, rows = list(TARGET_COLUMNS), list(range(len(TARGET_COLUMNS))), [first]
     else:
-        raise BadInput(f"line {rows[0][0]}: expected a header with columns {expected}, got {rows[0][1]}")
+        got = ",".join(first[1])[:200]
+        raise BadInput(f"line {first[0]}: expected a header with columns {expected}, got {got!r}")
+    for row in lines:
+        rows.append(row)
+        if len(rows) > MAX_TARGETS:
+            raise TooLarge(f"file: {len(rows) + sum(1 for _ in lines)} targets, at most {MAX_TARGETS} per request")
     if not rows:
         raise BadInput("file: a header but no target rows")
-    if len(rows) > MAX_TARGETS:
-        raise TooLarge(f"file: {len(rows)} targets, at most {MAX_TARGETS} per request")
     ids, values = [], []
     for n, r in rows:
         if len(r) <= max(cols):
@@ -128,6 +137,14 @@ def _read_targets(text: str, n_joints: int) -> tuple[list[str], np.ndarray, np.n
         values.append(row)
     arr = np.array(values, dtype=float)
     return ids, arr[:, :6], (arr[:, 6:] if len(names) > len(TARGET_COLUMNS) else None)
+
+
+def _target_rows(text: str) -> Iterator[tuple[int, list[str]]]:
+    """(line, cells) of the non-blank lines; robocal's CSV refusals become BadInput."""
+    try:
+        yield from read_csv_rows(io.StringIO(text, newline=""), delimiter=",", name="file")
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
 
 
 def _number(cell: str) -> float | None:

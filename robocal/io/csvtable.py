@@ -5,24 +5,38 @@ checks) and `CsvTable`, whose accessors (`numbers`, `integers`, `text`, `unique_
 one column at a time. It knows nothing about measurements; `robocal.io.measurements` and the
 dataset importers in `robocal.io.datasets` build on it.
 
-Files are streamed row by row with the `csv` module rather than loaded with a bulk parser so
-that every row keeps its 1-based file line: each error is a `ValueError` naming the source,
-that line and the column, and no partial table is ever returned.
+Files are streamed line by line, each line split with the `csv` module, rather than loaded
+with a bulk parser so that every row keeps its 1-based file line: each error is a `ValueError`
+naming the source, that line and the column, and no partial table is ever returned.
+
+Lines and cells are bounded (`MAX_LINE_CHARS`, `MAX_CELL_CHARS`): a line's length is checked
+as it is read, before the `csv` module sees it, so an 8 MB line is refused by its number
+without being held whole. `\\r\\n`, `\\n` and a bare `\\r` each end a line, whatever newline mode
+a given text handle was opened with, and a row never spans lines: a quoted cell left open at
+the end of its line is an error naming that line (so the `csv` module's own, process-wide
+field limit is never what stops a cell). `read_csv_rows` and `read_header_fields` give the
+same bounded reading to callers that need rows or the header only.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import itertools
 import os
+import re
 from dataclasses import dataclass
-from typing import IO, Union
+from typing import IO, Iterator, Union
 
 import numpy as np
 
 Source = Union[str, os.PathLike, bytes, IO[str]]
 DELIMITERS = (",", ";", "\t")
+#: longest accepted line, in characters: the widest shipped layout (ipa-6d, 26 columns) needs
+#: ~400; 64 Ki leaves room for hundreds of columns yet bounds what one row can cost
+MAX_LINE_CHARS = 65_536
+#: longest accepted cell: numbers and ids need tens of characters (pose ids are stored up to 100)
+MAX_CELL_CHARS = 4_096
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 
 def _error(source: str, line: int, column: str | None, message: str) -> ValueError:
@@ -167,32 +181,116 @@ def read_csv_table(source: Source, *, delimiter: str | None = None, decimal: str
 
 
 def _parse(name: str, handle: IO[str], delimiter: str | None, decimal: str) -> CsvTable:
-    lines = iter(handle)
-    offset, first = 0, None
-    for raw in lines:
-        if raw.strip():
-            first = raw
-            break
-        offset += 1
+    lines = ((n, text) for n, text in _lines(name, handle) if text.strip())
+    first = next(lines, None)
     if first is None:
         raise _error(name, 1, None, "empty file: expected a header line and data rows")
-    delim = delimiter or _sniff(first, decimal)
-    reader = csv.reader(itertools.chain([first], lines), delimiter=delim)
-    header = tuple(h.strip() for h in next(reader))
-    header_line = offset + reader.line_num
-    _check_header(name, header_line, header, delim, first)
+    header_line, raw = first
+    delim = delimiter or _sniff(raw, decimal)
+    header = tuple(h.strip() for h in _split(name, header_line, raw, delim))
+    _check_header(name, header_line, header, delim, raw)
     rows, line_nos = [], []
-    for row in reader:
+    for n, text in lines:
+        row = _split(name, n, text, delim, header)
         if len(row) != len(header):
             if not any(c.strip() for c in row):
                 continue
-            raise _error(name, offset + reader.line_num, None,
-                         f"expected {len(header)} fields as in the header, got {len(row)}")
+            raise _error(name, n, None, f"expected {len(header)} fields as in the header, got {len(row)}")
         rows.append(row)
-        line_nos.append(offset + reader.line_num)
+        line_nos.append(n)
     if not rows:
         raise _error(name, header_line, None, "header only: expected data rows after the header")
     return CsvTable(name, header, rows, line_nos, header_line, decimal)
+
+
+def read_csv_rows(source: Source, *, delimiter: str = ",", name: str | None = None) -> Iterator[tuple[int, list[str]]]:
+    """(1-based line, cells) of every non-blank line of `source`, read lazily and bounded.
+
+    Args:
+        source: as for `read_csv_table`; a text handle is read from where it stands.
+        delimiter: the cell separator. name: the source's name in messages (default: its own).
+
+    Raises:
+        ValueError: a line over `MAX_LINE_CHARS`, a cell over `MAX_CELL_CHARS`, a quoted
+            cell not closed on its line, or other malformed quoting (naming the line).
+    """
+    shown, handle, close = _open_text(source)
+    shown = shown if name is None else name
+    try:
+        for n, text in _lines(shown, handle):
+            if text.strip():
+                yield n, _split(shown, n, text, delimiter)
+    finally:
+        if close:
+            handle.close()
+
+
+def read_header_fields(source: Source, *, delimiter: str | None = None,
+                       name: str | None = None) -> tuple[int, list[str]]:
+    """(1-based line, stripped fields) of the first non-blank line, the delimiter sniffed as
+    `read_csv_table` does when not given; bounded like it. A handle is left after that line.
+
+    Raises:
+        ValueError: an empty file, or the line is over the limits (naming the line).
+    """
+    shown, handle, close = _open_text(source)
+    shown = shown if name is None else name
+    try:
+        for n, text in _lines(shown, handle):
+            if text.strip():
+                return n, [h.strip() for h in _split(shown, n, text, delimiter or _sniff(text, "."))]
+    finally:
+        if close:
+            handle.close()
+    raise _error(shown, 1, None, "empty file: expected a header line and data rows")
+
+
+def _lines(name: str, handle: IO[str]) -> Iterator[tuple[int, str]]:
+    """(1-based number, text without its line break) of each line; '\\r\\n', '\\n' and a bare
+    '\\r' each end one, in any newline mode of `handle`. Never holds more than one line."""
+    size = MAX_LINE_CHARS + 2          # a line at the limit and its '\r\n' come in one read
+    number, tail, after_cr = 0, "", False
+    while True:
+        raw = handle.readline(size)
+        if not raw:
+            break
+        chunk = raw[1:] if after_cr and raw[0] == "\n" else raw   # '\r' | '\n' split between reads
+        after_cr = raw.endswith("\r")
+        pieces = _LINE_BREAK.split(tail + chunk)
+        tail = pieces.pop()
+        for text in pieces:
+            number += 1
+            if len(text) > MAX_LINE_CHARS:
+                raise _too_long_line(name, number)
+            yield number, text
+        if len(tail) > MAX_LINE_CHARS:
+            raise _too_long_line(name, number + 1)
+    if tail:
+        yield number + 1, tail
+
+
+def _too_long_line(name: str, line: int) -> ValueError:
+    return _error(name, line, None, f"the line is longer than {MAX_LINE_CHARS} characters; "
+                                    f"expected CSV rows of at most that length")
+
+
+def _split(name: str, line: int, text: str, delimiter: str, header: tuple[str, ...] = ()) -> list[str]:
+    """The cells of one line (no line break inside); malformed quoting or a long cell -> ValueError."""
+    try:
+        if '"' in text or "\0" in text:
+            cells = next(csv.reader((text,), delimiter=delimiter, strict=True), [])
+        else:                     # what the csv module makes of a line without quotes, faster
+            cells = text.split(delimiter) if text else []
+    except csv.Error as exc:
+        if "unexpected end of data" in str(exc):
+            raise _error(name, line, None, "a quoted cell is not closed on its line (a cell cannot span "
+                                           "lines)") from None
+        raise _error(name, line, None, f"malformed CSV quoting: {exc}") from None
+    for k, cell in enumerate(cells):
+        if len(cell) > MAX_CELL_CHARS:
+            column = header[k] if k < len(header) else None
+            raise _error(name, line, column, f"cell {k + 1} is longer than {MAX_CELL_CHARS} characters")
+    return cells
 
 
 def _check_header(name: str, line: int, header: tuple[str, ...], delim: str, raw: str) -> None:

@@ -14,7 +14,6 @@ LICENSE and SOURCE.md).
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robocal.geometry import make_transform
-from robocal.io.csvtable import DELIMITERS, CsvTable, Source, read_csv_table
+from robocal.io.csvtable import CsvTable, Source, read_csv_table, read_header_fields
 from robocal.io.measurements import (
     DEFAULT_LAYOUT, default_columns, euler_to_matrix, read_measurements_csv,
 )
@@ -125,12 +124,10 @@ def _repeated_rows(values: np.ndarray) -> list[int]:
 
 
 def _header_fields(path: str | os.PathLike) -> list[str]:
-    """First non-blank line of `path`, split at the delimiter it contains most of."""
+    """First non-blank line of `path`, split at the delimiter it contains most of (bounded as
+    every CSV line is: see `robocal.io.csvtable`)."""
     with open(path, newline="", encoding="utf-8-sig") as handle:
-        line = next((raw for raw in handle if raw.strip()), "")
-    if not line:
-        raise ValueError(f"{path}: line 1: empty file: expected a header line and data rows")
-    return [h.strip() for h in next(csv.reader([line], delimiter=max(DELIMITERS, key=line.count)))]
+        return read_header_fields(handle, name=str(path))[1]
 
 
 def load_dataset(path: str | os.PathLike, **csv_options) -> MeasurementSet:

@@ -4,15 +4,20 @@ Files declare their units (`length_unit`, `angle_unit`, `joint_unit`); values ar
 once, on reading, to mm and rad. Orientation columns hold Euler angles in the sequence of
 `ColumnMap.euler` (scipy notation, default "XYZ": intrinsic x-y-z, R = Rx·Ry·Rz).
 
-Every parse error is a `ValueError` naming the source, the 1-based file line and the column;
-no partial set is ever returned. The generic CSV layer (`read_csv_table`, `CsvTable`) lives in
-`robocal.io.csvtable` and is shared with the dataset importers in `robocal.io.datasets`.
+Every parse error is a `ValueError` naming the source, the 1-based file line and the column
+(JSON: the pose and the field); no partial set is ever returned. The generic CSV layer
+(`read_csv_table`, `CsvTable`, bounded line and cell lengths) lives in `robocal.io.csvtable`
+and is shared with the dataset importers in `robocal.io.datasets`. `parse_json` reads JSON
+text from an untrusted source with its nesting depth and integer length bounded.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
+import re
+import reprlib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import IO, Any, Mapping
@@ -26,6 +31,13 @@ from robocal.measure.sets import MeasurementSet
 from robocal.units import angle_scale, length_scale
 
 DEFAULT_LAYOUT = "id, q1..qN (or joint_1..joint_N), x, y, z[, rx, ry, rz][, weight, cycle, target]"
+#: deepest accepted nesting of JSON arrays/objects: the measurement layout needs 3
+MAX_JSON_DEPTH = 64
+#: longest accepted JSON integer, in digits: beyond ~308 no float holds it, and converting
+#: long digit strings costs quadratic time; ids and counts need far fewer
+MAX_JSON_INT_DIGITS = 100
+_SHORT = reprlib.Repr()
+_SHORT.maxstring, _SHORT.maxother, _SHORT.maxlong = 60, 60, 60
 
 
 def euler_to_matrix(seq: str, angles: np.ndarray) -> np.ndarray:
@@ -245,10 +257,10 @@ def measurements_from_json(payload: Mapping[str, Any]) -> MeasurementSet:
     """
     if not isinstance(payload, Mapping) or not {"units", "poses"} <= set(payload):
         raise ValueError(f"expected a mapping with 'units' and 'poses', got {type(payload).__name__}"
-                         + (f" with keys {sorted(payload)}" if isinstance(payload, Mapping) else ""))
+                         + (f" with keys {_short(sorted(payload))}" if isinstance(payload, Mapping) else ""))
     units, poses = payload["units"], payload["poses"]
     if not isinstance(units, Mapping) or not {"length", "angle"} <= set(units):
-        raise ValueError(f"expected 'units' like {{'length': 'mm', 'angle': 'deg'}}, got {units!r}")
+        raise ValueError(f"expected 'units' like {{'length': 'mm', 'angle': 'deg'}}, got {_short(units)}")
     s_len, s_ang = length_scale(units["length"]), angle_scale(units["angle"])
     if not isinstance(poses, list) or not poses:
         raise ValueError(f"expected 'poses' to be a non-empty list, got {type(poses).__name__}")
@@ -280,11 +292,11 @@ def _pose_record(k: int, pose: Any) -> dict[str, Any]:
     """Validated fields of pose `k` (numbers still in the payload's units)."""
     if not isinstance(pose, Mapping):
         raise ValueError(f"pose {k}: expected a mapping, got {type(pose).__name__}")
-    pid = str(pose.get("id", k))
-    where = f"pose {k} (id {pid!r})"
-    unknown = sorted(set(pose) - set(_POSE_KEYS))
+    pid = _pose_id(k, pose.get("id", k))
+    where = f"pose {k} (id {_short(pid)})"
+    unknown = sorted(map(str, set(pose) - set(_POSE_KEYS)))
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {unknown}: expected {list(_POSE_KEYS)}")
+        raise ValueError(f"{where}: unknown field(s) {_short(unknown)}: expected {list(_POSE_KEYS)}")
     rec: dict[str, Any] = {"id": pid}
     for key, size in (("q", None), ("position", 3), ("rotation_rxyz", 3)):
         if key in pose or key in ("q", "position"):
@@ -293,9 +305,22 @@ def _pose_record(k: int, pose: Any) -> dict[str, Any]:
         if key in pose:
             value = _vector(where, key, [pose[key]], 1)[0]
             if key != "weight" and value != int(value):
-                raise ValueError(f"{where}: field {key!r}: expected an integer, got {pose[key]!r}")
+                raise ValueError(f"{where}: field {key!r}: expected an integer, got {_short(pose[key])}")
             rec[key] = value if key == "weight" else int(value)
     return rec
+
+
+def _pose_id(k: int, value: Any) -> str:
+    """The id of pose `k` as stored: a non-empty string, or an integer's digits."""
+    if (isinstance(value, str) and value != "") or (isinstance(value, int) and not isinstance(value, bool)):
+        return str(value)
+    got = "null" if value is None else f"{type(value).__name__} {_short(value)}"
+    raise ValueError(f"pose {k}: field 'id': expected a non-empty string or an integer, got {got}")
+
+
+def _short(value: Any) -> str:
+    """repr of `value` cut to a few items and characters, for messages about untrusted input."""
+    return _SHORT.repr(value)
 
 
 def _vector(where: str, key: str, value: Any, size: int | None) -> list[float]:
@@ -304,9 +329,103 @@ def _vector(where: str, key: str, value: Any, size: int | None) -> list[float]:
     ok = isinstance(value, (list, tuple)) and all(
         isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
     if not ok:
-        raise ValueError(f"{where}: field {key!r}: expected a list of numbers, got {value!r}")
+        raise ValueError(f"{where}: field {key!r}: expected a list of numbers, got {_short(value)}")
     if (size is not None and len(value) != size) or not value:
         raise ValueError(f"{where}: field {key!r}: expected {size or 'at least 1'} numbers, got {len(value)}")
-    if not np.isfinite(np.array(value, dtype=float)).all():
-        raise ValueError(f"{where}: field {key!r}: expected finite numbers, got {list(value)}")
+    try:
+        finite = np.isfinite(np.array(value, dtype=float)).all()
+    except OverflowError:               # an int beyond any float
+        finite = False
+    if not finite:
+        raise ValueError(f"{where}: field {key!r}: expected finite numbers, got {_short(list(value))}")
     return [float(v) for v in value]
+
+
+class _LongInt(Exception):
+    """An integer literal over the digit limit (raised out of `json.loads`)."""
+
+
+def parse_json(data: bytes | str, *, max_depth: int = MAX_JSON_DEPTH,
+               max_int_digits: int = MAX_JSON_INT_DIGITS) -> Any:
+    """`json.loads` for text from an untrusted source, e.g. a request body.
+
+    The nesting depth is measured on the bytes before parsing (so deep input never reaches
+    the recursive parser), and integer literals longer than `max_int_digits` are refused as
+    they are met (never converted).
+
+    Args:
+        data: UTF-8 bytes (a BOM is allowed) or text.
+
+    Raises:
+        ValueError: not UTF-8, not JSON, nested deeper than `max_depth`, or an integer of
+            more than `max_int_digits` digits; the message names line and column.
+    """
+    raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else bytes(data)
+    deep = _first_too_deep(raw, max_depth)
+    if deep is not None:
+        raise ValueError(f"{_line_column(raw, deep)}: arrays/objects nested deeper than {max_depth} levels")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{_line_column(raw, exc.start)}: not UTF-8 text") from None
+
+    def bounded_int(literal: str) -> int:
+        if len(literal.lstrip("-")) > max_int_digits:
+            raise _LongInt(literal)
+        return int(literal)
+
+    try:
+        return json.loads(text, parse_int=bounded_int)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    except _LongInt as exc:
+        literal = str(exc)
+        digits = len(literal.lstrip("-"))
+        at = _first_long_int(raw, max_int_digits)
+        where = "" if at is None else f"{_line_column(raw, at)}: "
+        raise ValueError(f"{where}an integer of {digits} digits ({literal[:12]}…): at most {max_int_digits} "
+                         f"digits are accepted") from None
+    except RecursionError:                 # not expected after the depth scan; never a 500
+        raise ValueError(f"arrays/objects nested deeper than {max_depth} levels") from None
+
+
+_ESCAPE = re.compile(rb"\\.", re.DOTALL)
+
+
+def _first_too_deep(raw: bytes, max_depth: int, chunk: int = 1 << 20) -> int | None:
+    """Byte offset of the first '[' or '{' outside strings that opens level `max_depth + 1`.
+
+    Vectorised, in chunks: string parity is the running XOR of the quotes once escape pairs
+    are blanked (same length, so offsets hold), and the depth is the running sum of openers
+    minus closers outside strings.
+    """
+    if b"\\" in raw:
+        raw = _ESCAPE.sub(b"__", raw)
+    a = np.frombuffer(raw, dtype=np.uint8)
+    in_string, depth = False, 0
+    for start in range(0, a.size, chunk):
+        c = a[start:start + chunk]
+        inside = np.logical_xor.accumulate(c == ord('"'))
+        if in_string:
+            inside = ~inside
+        step = ((c == ord("[")) | (c == ord("{"))).view(np.int8) - ((c == ord("]")) | (c == ord("}"))).view(np.int8)
+        step[inside] = 0
+        level = np.cumsum(step, dtype=np.int64) + depth
+        over = np.flatnonzero(level > max_depth)
+        if over.size:
+            return start + int(over[0])
+        in_string, depth = bool(inside[-1]), int(level[-1])
+    return None
+
+
+def _first_long_int(raw: bytes, max_digits: int) -> int | None:
+    """Byte offset of the first integer literal of more than `max_digits` digits outside strings."""
+    pattern = re.compile(rb'"(?:[^"\\]|\\.)*"|-?[0-9]{%d,}(?![0-9.eE])' % (max_digits + 1), re.DOTALL)
+    return next((m.start() for m in pattern.finditer(raw) if m.group()[:1] != b'"'), None)
+
+
+def _line_column(raw: bytes, offset: int) -> str:
+    """'line L, column C' of a byte offset (C counts characters, as `json`'s messages do)."""
+    start = raw.rfind(b"\n", 0, offset) + 1
+    line = raw.count(b"\n", 0, offset) + 1
+    return f"line {line}, column {len(raw[start:offset].decode('utf-8', 'replace')) + 1}"

@@ -11,9 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from robocal.io.csvtable import MAX_CELL_CHARS, MAX_LINE_CHARS, read_csv_rows, read_header_fields
 from robocal.io.measurements import (
-    ColumnMap, default_columns, measurements_from_json, measurements_to_json,
-    read_csv_table, read_measurements_csv, write_measurements_csv,
+    MAX_JSON_DEPTH, MAX_JSON_INT_DIGITS, ColumnMap, default_columns, measurements_from_json, measurements_to_json,
+    parse_json, read_csv_table, read_measurements_csv, write_measurements_csv,
 )
 from robocal.measure.sets import MeasurementSet
 
@@ -300,3 +301,155 @@ def test_json_units_convert():
 def test_json_validation(payload, pattern):
     with pytest.raises(ValueError, match=pattern):
         measurements_from_json(payload)
+
+
+# ---------------------------------------------------------------- bounded lines and cells
+
+def _line_of(length: int, n_cells: int = 17) -> str:
+    """One CSV line of exactly `length` characters in `n_cells` cells (each under the cell limit)."""
+    body = length - (n_cells - 1)
+    sizes = [body // n_cells + (k < body % n_cells) for k in range(n_cells)]
+    assert max(sizes) <= MAX_CELL_CHARS
+    return ",".join("7" * s for s in sizes)
+
+
+def test_line_limit_is_exact_and_names_the_line():
+    header = ",".join(f"c{k}" for k in range(17))
+    ok = read_csv_table(header + "\n" + _line_of(MAX_LINE_CHARS) + "\n")
+    assert len(ok.rows) == 1 and sum(map(len, ok.rows[0])) + 16 == MAX_LINE_CHARS
+    text = header + "\n" + _line_of(10) + "\n" + _line_of(MAX_LINE_CHARS + 1) + "\n"
+    with pytest.raises(ValueError, match=rf"<text>: line 3: the line is longer than {MAX_LINE_CHARS} characters"):
+        read_csv_table(text)
+    # the limit holds however the text arrives, and for the last line without a line break
+    for source in (text.encode(), io.StringIO(text), io.StringIO(text, newline=None)):
+        with pytest.raises(ValueError, match="line 3: the line is longer than"):
+            read_csv_table(source)
+    with pytest.raises(ValueError, match="line 2: the line is longer than"):
+        read_csv_table(header + "\n" + "x" * 8_000_000)
+
+
+def test_cell_limit_names_line_and_column():
+    ok = read_csv_table("id,x\n" + "a" * MAX_CELL_CHARS + ",1\n")
+    assert len(ok.text("id")[0]) == MAX_CELL_CHARS
+    with pytest.raises(ValueError, match=rf"line 3, column 'x': cell 2 is longer than {MAX_CELL_CHARS} characters"):
+        read_csv_table("id,x\na,1\nb," + "1" * (MAX_CELL_CHARS + 1) + "\n")
+
+
+@pytest.mark.parametrize("text, line", [
+    ('id,x\n"a,1\nb,2\n', 2),                    # never closed
+    ('id,x\n"a\nb",1\n', 2),                     # closed on the next line: a cell cannot span lines
+    ('id,x\nc,3\n"a\rb",1\n', 3),               # a bare CR inside quotes ends the line too
+])
+def test_quoted_cell_must_close_on_its_line(text, line):
+    with pytest.raises(ValueError, match=rf"line {line}: a quoted cell is not closed on its line"):
+        read_csv_table(text)
+
+
+def test_malformed_quoting_names_the_line():
+    with pytest.raises(ValueError, match=r"line 2: malformed CSV quoting"):
+        read_csv_table('id,x\n"a"b,1\n')
+    table = read_csv_table('id,x\n"a,""b""",1\n')            # quoting as the csv module writes it
+    assert table.text("id").tolist() == ['a,"b"']
+
+
+@pytest.mark.parametrize("break_", ["\n", "\r\n", "\r"])
+def test_every_line_break_counts_the_same(break_):
+    text = break_.join(["id,x", "a,1", "", "b,2", ""])
+    for source in (text, text.encode(), io.StringIO(text), io.StringIO(text, newline="")):
+        table = read_csv_table(source)
+        assert table.text("id").tolist() == ["a", "b"] and table.lines == [2, 4]
+
+
+def test_bare_cr_in_an_unquoted_field_ends_the_line():
+    with pytest.raises(ValueError, match=r"line 2: expected 3 fields as in the header, got 2"):
+        read_csv_table("id,x,y\na,1\r2\n")
+
+
+def test_crlf_split_between_reads_is_one_line_break():
+    # a line of exactly the limit, then '\r\n': the reader's read size keeps them together,
+    # and a '\r' at a read boundary followed by '\n' is still one break (not a blank line)
+    line = _line_of(MAX_LINE_CHARS)
+    text = ",".join(f"c{k}" for k in range(17)) + "\r\n" + line + "\r\n" + line + "\r\nEND"
+    rows = list(read_csv_rows(io.StringIO(text)))
+    assert [n for n, _ in rows] == [1, 2, 3, 4] and rows[3][1] == ["END"]
+
+
+def test_read_header_fields_and_rows_are_bounded():
+    assert read_header_fields("\n\n a ; b ;c\n1;2;3\n") == (3, ["a", "b", "c"])
+    with pytest.raises(ValueError, match="<text>: line 1: empty file"):
+        read_header_fields("\n \n")
+    with pytest.raises(ValueError, match="t.csv: line 2: the line is longer than"):
+        read_header_fields(io.StringIO("\n" + "h" * (MAX_LINE_CHARS + 1)), name="t.csv")
+    rows = read_csv_rows(io.StringIO("a,b\n\n1,2\n" + "z" * (MAX_LINE_CHARS + 5) + "\n"), name="f")
+    assert next(rows) == (1, ["a", "b"]) and next(rows) == (3, ["1", "2"])
+    with pytest.raises(ValueError, match="f: line 4: the line is longer than"):
+        next(rows)
+
+
+# ---------------------------------------------------------------- JSON: ids, depth, integers
+
+@pytest.mark.parametrize("pid, shown", [
+    (["a"], r"list \['a'\]"), (None, "null"), (True, "bool True"), (1.5, "float 1.5"),
+    ({"id": "a"}, r"dict \{'id': 'a'\}"), ("", "str ''"),
+])
+def test_json_pose_id_must_be_a_string_or_an_integer(pid, shown):
+    with pytest.raises(ValueError, match=rf"pose 0: field 'id': expected a non-empty string or an integer, got {shown}"):
+        measurements_from_json(_payload(id=pid))
+
+
+def test_json_integer_ids_are_their_digits():
+    m = measurements_from_json(_payload(id=7))
+    assert m.ids.tolist() == ["7", "p1"]
+
+
+def test_json_messages_quote_hostile_values_briefly():
+    with pytest.raises(ValueError, match=r"field 'q': expected a list of numbers, got \[0.0, '.{1,60}'\]") as info:
+        measurements_from_json(_payload(q=[0.0, "x" * 1_000_000]))
+    assert len(str(info.value)) < 300
+
+
+def test_json_int_beyond_any_float_is_a_value_error():
+    with pytest.raises(ValueError, match=r"pose 0 \(id 'p0'\): field 'q': expected finite numbers"):
+        measurements_from_json(_payload(q=[0.0, 10**400]))
+
+
+def test_parse_json_depth_limit_is_exact():
+    assert parse_json("[" * MAX_JSON_DEPTH + "]" * MAX_JSON_DEPTH) is not None
+    with pytest.raises(ValueError, match=rf"line 1, column {MAX_JSON_DEPTH + 1}: arrays/objects nested deeper "
+                                         rf"than {MAX_JSON_DEPTH} levels"):
+        parse_json("[" * (MAX_JSON_DEPTH + 1) + "]" * (MAX_JSON_DEPTH + 1))
+    with pytest.raises(ValueError, match="line 3, column 324: arrays/objects nested deeper"):
+        parse_json(b'{"a": 1,\n "b": 2,\n   "c": ' + b'{"d":' * 200_000)
+
+
+def test_parse_json_depth_ignores_brackets_in_strings():
+    text = json.dumps({"s": "[" * 500 + '\\"{{{' + "\\" * 3, "t": ["]" * 10, "\"[[["]})
+    assert parse_json(text) == json.loads(text)
+
+
+def test_parse_json_depth_carries_across_chunks():
+    from robocal.io.measurements import _first_too_deep
+
+    raw = b'["ab\\"c[[[", ' + b"[" * 40 + b'"x[[[[' + b"]" * 40 + b'"]'
+    for chunk in (1, 2, 3, 7, 64):
+        assert _first_too_deep(raw, 41, chunk=chunk) is None and _first_too_deep(raw, 40, chunk=chunk) == 52
+
+
+def test_parse_json_integer_limit():
+    assert parse_json("[" + "9" * MAX_JSON_INT_DIGITS + ", 1." + "0" * 5000 + "]")[0] == int("9" * MAX_JSON_INT_DIGITS)
+    with pytest.raises(ValueError, match=rf"line 2, column 8: an integer of 5000 digits \(-77777777777…\): "
+                                         rf"at most {MAX_JSON_INT_DIGITS} digits are accepted"):
+        parse_json('{"n": "' + "7" * 200 + '",\n "q": [-' + "7" * 5000 + "]}")
+
+
+@pytest.mark.parametrize("data, pattern", [
+    (b"\xff[]", r"line 1, column 1: not UTF-8 text"),
+    ("[1,\n 2", r"line 2, column 3: Expecting ',' delimiter"),
+    (b"\xef\xbb\xbf[1]", None),                          # a UTF-8 BOM is fine
+])
+def test_parse_json_errors_name_the_position(data, pattern):
+    if pattern is None:
+        assert parse_json(data) == [1]
+    else:
+        with pytest.raises(ValueError, match=pattern):
+            parse_json(data)

@@ -11,10 +11,11 @@ failed, unreadable file (not a decodable image; the reason names the file), miss
 Only ok images enter the measurement set; the others are reported, never silently used.
 Images in the folder that the table does not list are reported as `unlisted`.
 
-A zip is extracted into a directory after checking *every* member name first: absolute
-paths, drive letters, backslashes, '..' components, symbolic links, or a name that resolves
-outside the directory refuse the whole archive (ValueError naming the member); so does a
-total uncompressed size over `max_unzipped_bytes`.
+A zip is extracted into a directory by `robocal.io.archive.extract_zip`, after checking
+*every* member first: absolute paths, drive letters, backslashes, '..' components, symbolic
+links, a name that resolves outside the directory, colliding or over-long names, encrypted or
+unsupported members refuse the whole archive (ValueError naming the member); so do a total
+uncompressed size over `max_unzipped_bytes`, a member compressed more than 100:1 and a bad CRC.
 """
 
 from __future__ import annotations
@@ -22,8 +23,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import shutil
-import stat
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from ...io.archive import ZipLimits, extract_zip
 from ...io.csvtable import read_csv_table
 from ...units import ANGLE_UNITS, LENGTH_UNITS, angle_scale, scale_for
 from ..sets import MeasurementSet
@@ -170,47 +170,18 @@ def read_joint_table(source, *, joint_unit: str | None = None, image_column: str
 
 def safe_extract(archive: str | os.PathLike, destination: str | os.PathLike, *,
                  max_unzipped_bytes: int = MAX_UNZIPPED_BYTES) -> list[Path]:
-    """Extract a zip into `destination` after checking every member (see the module docstring).
+    """Extract a zip into `destination` with robocal's `extract_zip` (see `robocal.io.archive`:
+    names, member count, sizes and compression ratio, encryption and methods, CRC).
 
     Returns:
         The extracted regular files.
 
     Raises:
-        ValueError: not a zip file, or a member that would leave `destination` (nothing is
-            extracted then), or too large.
+        ValueError: not a zip file, or a member that would leave `destination` or is otherwise
+            refused (named; nothing is extracted then), or too large.
     """
-    dest = Path(destination).resolve()
-    try:
-        zf = zipfile.ZipFile(archive)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise ValueError(f"cannot open campaign archive {str(archive)!r}: {exc}") from None
-    with zf:
-        members = zf.infolist()
-        total = 0
-        for info in members:
-            name = info.filename
-            parts = PurePosixPath(name).parts
-            mode = info.external_attr >> 16
-            bad = (name.startswith("/") or "\\" in name or re.match(r"^[A-Za-z]:", name) or ".." in parts
-                   or stat.S_ISLNK(mode) or not (dest / name).resolve().is_relative_to(dest))
-            if bad:
-                raise ValueError(f"campaign archive {str(archive)!r}: member {name!r} would be written outside "
-                                 f"the extraction directory; refusing the archive")
-            total += info.file_size
-        if total > max_unzipped_bytes:
-            raise ValueError(f"campaign archive {str(archive)!r} unpacks to {total} bytes, more than "
-                             f"{max_unzipped_bytes}")
-        dest.mkdir(parents=True, exist_ok=True)
-        out = []
-        for info in members:
-            if info.is_dir():
-                continue
-            target = dest / info.filename
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(target, "wb") as dst:
-                shutil.copyfileobj(src, dst)
-            out.append(target)
-    return out
+    limits = ZipLimits(max_total_bytes=max_unzipped_bytes)
+    return list(extract_zip(archive, destination, limits=limits, label=f"campaign archive {str(archive)!r}").files)
 
 
 def measure_image(name: str, q: np.ndarray, image: np.ndarray | None, board: Board,
