@@ -16,7 +16,7 @@ import math
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, insert
+from sqlalchemy import delete, insert, select
 from sqlalchemy.orm import Session
 
 from robocal.measure.sets import MeasurementSet
@@ -132,5 +132,10 @@ def execute_simulation(ctx: JobContext) -> None:
             row.meta = {**row.meta, "simulated": sim}
             row.n_poses, row.has_orientation = data.n_poses, data.has_orientation
             row.status, row.closed_at = CampaignStatus.CLOSED, row.closed_at or utcnow()
+        # only while this attempt owns the job: checked after the writes, in their transaction
+        # (which holds SQLite's write lock by now), so a recovered attempt stores nothing
+        if not session.scalar(select(ctx.owns_job())):
+            raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or cancelled): "
+                           f"the poses of campaign(s) {ids} were not stored")
         session.commit()
     ctx.progress(1.0, f"simulated {sum(n for _, n in targets)} poses")

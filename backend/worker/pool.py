@@ -1,15 +1,36 @@
 """Worker pool: a dispatcher thread claims jobs and runs each in a solver process.
 
 Solves are CPU-bound and must never run in a request or the event loop, so each job body
-runs in a `ProcessPoolExecutor` (spawn) process. The child writes its own heartbeat (a
-thread, every `heartbeat_seconds`) and progress, and the dispatcher also beats for every
-job it holds (a process still spawning must not look lost); the dispatcher re-queues
-stale jobs (crashed or killed servers and workers) every few seconds. A child whose parent dies (SIGKILL of the
-server) exits instead of lingering as an orphan; its job is recovered after restart.
+runs in a `ProcessPoolExecutor` (spawn) process, under the lease its claim gave the attempt
+(`queue`): its heartbeats, progress, result and final status are written only while the job
+row still holds that lease.
+
+Who heartbeats: the solver process, from a thread every `heartbeat_seconds` and with each
+progress report; its beats record its pid in the job row (`solver_pid`). Until the first —
+a cold spawn takes seconds — the dispatcher beats for the job, for `start_grace_seconds` at
+most; from then on the solver alone keeps its job alive, so a stopped (SIGSTOP) or wedged
+solver, whose threads all stop, goes stale.
+
+The dispatcher watches the jobs it holds, every `heartbeat_seconds`:
+* stale (no beat for `stale_after_seconds`): the pool's processes are killed (SIGKILL, which
+  also ends a stopped process) and the pool rebuilt; the job is recovered as a lost attempt
+  (re-queued, failed after `max_attempts`);
+* running longer than `job_timeout_seconds` since its solver started it (the start itself is
+  bounded by `start_grace_seconds`): the job is failed with an error that says so (not
+  retried), the pool killed and rebuilt;
+* no longer this attempt's (recovered as stale, here or by another worker): the zombie is
+  killed likewise;
+* its solver died (killed, out of memory: `BrokenProcessPool`): the pool is rebuilt and its
+  jobs recovered as lost attempts.
+A `ProcessPoolExecutor` breaks as a whole when one of its processes dies, so the other jobs of
+a pool killed for one job go back to the queue without counting an attempt. Stale jobs of any
+worker are recovered every few seconds. A child whose parent dies (SIGKILL of the server)
+exits instead of lingering as an orphan; its job is recovered after restart.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -21,12 +42,15 @@ import traceback
 import uuid
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from ..core.config import Settings
-from ..core.db import make_engine, make_session_factory
-from ..models import JobStatus
+from ..core.db import make_engine, make_session_factory, utcnow
+from ..models import JobRow, JobStatus
 from . import queue
 from .tasks import JobCancelled, JobContext, resolve
 
@@ -53,53 +77,88 @@ def _init_child(database_url: str, parent_pid: int) -> None:
     threading.Thread(target=watch_parent, daemon=True).start()
 
 
-def run_job(job_id: int, kind: str, payload: dict, heartbeat_seconds: float) -> str:
-    """Execute one claimed job in this (child) process; returns its final status."""
+def run_job(job_id: int, kind: str, payload: dict[str, Any], lease: str, heartbeat_seconds: float) -> str:
+    """Execute one claimed attempt in this (child) process; returns its final status
+    ("lost" when the job was no longer this attempt's and nothing was written)."""
     factory = _child_factory
     assert factory is not None, "solver process not initialised"
-    state = {"cancel": False, "last": 0.0}
+    state = {"stop": False, "last": 0.0}
     lock = threading.Lock()
-    stop = threading.Event()
+    done = threading.Event()
 
-    def beat() -> None:
+    # Every beat records this process's pid in the job row: once it is there the dispatcher stops
+    # heartbeating for the job (this process alone keeps it alive, and its timeout runs), and its
+    # log and the row name the process that runs the job. The row rather than a message to the
+    # dispatcher (a multiprocessing queue, a Manager): the pid is written by the same lease-guarded
+    # statement as the beat, so it can never belong to another attempt, and there is no extra
+    # channel that a killed solver could leave locked or half-written. (The dispatcher then kills
+    # the whole pool, not this pid alone: a ProcessPoolExecutor breaks when any process dies.)
+    pid = os.getpid()
+
+    def beat(progress: float | None = None, message: str | None = None) -> None:
+        try:
+            stop = queue.heartbeat(factory, job_id, lease=lease, progress=progress, message=message, solver_pid=pid)
+        except Exception:  # a busy database: the next beat tries again
+            log.warning("job %s: heartbeat not written", job_id, exc_info=True)
+            return
+        state["stop"] = stop or state["stop"]  # a cancel, or the job is no longer this attempt's
+
+    def beat_until_done() -> None:
         # heartbeat only: progress is written by report() alone, so it never goes backwards
-        while not stop.wait(heartbeat_seconds):
-            state["cancel"] = queue.heartbeat(factory, job_id) or state["cancel"]
+        while not done.wait(heartbeat_seconds):
+            beat()
 
     def report(fraction: float, message: str) -> bool:
         now = time.monotonic()
         with lock:
             if now - state["last"] > 0.2:  # progress rows at most 5 per second
                 state["last"] = now
-                state["cancel"] = queue.heartbeat(factory, job_id, progress=fraction, message=message) or state["cancel"]
-        return bool(state["cancel"])
+                beat(progress=fraction, message=message)
+        return bool(state["stop"])
 
-    thread = threading.Thread(target=beat, daemon=True)
+    def final(status: JobStatus, **kw: str) -> str:
+        written = queue.finish(factory, job_id, status, lease=lease, **kw)
+        return status.value if written else "lost"
+
+    beat()  # at once: the dispatcher covers a cold start only until it sees this
+    thread = threading.Thread(target=beat_until_done, daemon=True)
     thread.start()
     try:
         task = resolve(kind)
-        task(JobContext(job_id=job_id, kind=kind, payload=payload, session_factory=factory, report=report))
+        task(JobContext(job_id=job_id, kind=kind, payload=payload, session_factory=factory, report=report,
+                        lease=lease))
     except JobCancelled as exc:
-        queue.finish(factory, job_id, JobStatus.CANCELLED, message=str(exc))
-        return JobStatus.CANCELLED.value
+        return final(JobStatus.CANCELLED, message=str(exc))
     except Exception as exc:  # noqa: BLE001 — any failure of a job body is the job's failure
         from robocal.identify import Cancelled
 
         if isinstance(exc, Cancelled):
-            queue.finish(factory, job_id, JobStatus.CANCELLED, message="cancelled during the solve")
-            return JobStatus.CANCELLED.value
+            return final(JobStatus.CANCELLED, message="cancelled during the solve")
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-        queue.finish(factory, job_id, JobStatus.FAILED, message="failed", error=detail)
-        return JobStatus.FAILED.value
+        return final(JobStatus.FAILED, message="failed", error=detail)
     finally:
-        stop.set()
+        done.set()
         thread.join(timeout=5)
-    queue.finish(factory, job_id, JobStatus.SUCCEEDED, message="done")
-    return JobStatus.SUCCEEDED.value
+    return final(JobStatus.SUCCEEDED, message="done")
+
+
+@dataclass
+class _Held:
+    """A job this dispatcher claimed and handed to its pool."""
+
+    job: queue.ClaimedJob
+    future: Future[str]
+    claimed_at: float  # time.monotonic()
+    started_at: float | None = None  # time.monotonic() when the solver's first beat was seen
 
 
 class WorkerPool:
     """Claims jobs from the database and runs them in `settings.workers` processes."""
+
+    # how long the dispatcher heartbeats for a claimed job whose solver process has not yet
+    # started it: a cold spawn (interpreter, imports) takes 1-3 s, far more on a loaded machine;
+    # past this an idle process that never picks the job up (stopped, wedged) lets it go stale
+    start_grace_seconds: float = 60.0
 
     def __init__(self, settings: Settings, factory: sessionmaker[Session], *, processes: int | None = None) -> None:
         self.settings = settings
@@ -109,7 +168,7 @@ class WorkerPool:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._executor: ProcessPoolExecutor | None = None
-        self._running: dict[int, Future] = {}
+        self._held: dict[int, _Held] = {}
 
     def start(self) -> None:
         if self.processes <= 0:
@@ -124,31 +183,113 @@ class WorkerPool:
             max_workers=self.processes, mp_context=multiprocessing.get_context("spawn"),
             initializer=_init_child, initargs=(self.settings.resolved_database_url(), os.getpid()))
 
+    def _kill_processes(self, *, wait: bool = False) -> None:
+        """SIGKILL every solver process of the pool and drop the pool: SIGKILL ends a stopped
+        process too, where SIGTERM would wait for a SIGCONT (and the executor's shutdown with it).
+        `wait`: until the executor's own thread has wound down (it cannot hang: every process is
+        dead) — at exit, so that it does not race the interpreter's shutdown of the executor."""
+        assert self._executor is not None
+        for proc in list((getattr(self._executor, "_processes", None) or {}).values()):
+            with contextlib.suppress(OSError, ValueError):  # already gone
+                proc.kill()
+        self._executor.shutdown(wait=wait, cancel_futures=True)
+
+    def _restart(self, reason: str, *, settled: tuple[int, ...] = ()) -> None:
+        """Kill the pool and start a new one; the jobs it held, except those `settled` by the
+        caller, go back to the queue without counting an attempt."""
+        log.error("restarting the solver pool: %s", reason)
+        self._kill_processes()
+        self._executor = self._new_executor()
+        held, self._held = self._held, {}
+        for job_id, h in held.items():
+            if job_id not in settled:
+                queue.requeue(self.factory, job_id, lease=h.job.lease,
+                              message=f"re-queued: its solver pool was restarted ({reason})")
+
     def _submit(self, job: queue.ClaimedJob) -> None:
         """Run a claimed job; a broken pool (a solver killed by the OS) is rebuilt and the
         job handed back to the queue rather than left to go stale."""
         assert self._executor is not None
         try:
-            self._running[job.id] = self._executor.submit(
-                run_job, job.id, job.kind, job.payload, self.settings.heartbeat_seconds)
+            future = self._executor.submit(run_job, job.id, job.kind, job.payload, job.lease,
+                                           self.settings.heartbeat_seconds)
         except BrokenProcessPool:
-            log.error("solver processes died; restarting the pool")
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = self._new_executor()
-            queue.requeue(self.factory, job.id)
+            queue.requeue(self.factory, job.id, lease=job.lease)
+            self._restart("solver processes died")
+            return
+        self._held[job.id] = _Held(job, future, time.monotonic())
+
+    def _reap(self) -> None:
+        """Forget finished attempts; a solver that died under its job (killed, out of memory)
+        broke the whole pool: rebuild it, and count every attempt it held as lost — the pool
+        cannot tell which process died first, and a job that kills its solver every time must
+        end failed rather than loop."""
+        done = [h for h in self._held.values() if h.future.done()]
+        errors = {h.job.id: None if h.future.cancelled() else h.future.exception() for h in done}
+        broken = [h for h in done if isinstance(errors[h.job.id], BrokenProcessPool)]
+        for h in done:
+            if errors[h.job.id] is not None and h not in broken:
+                log.error("job %s: solver error %r", h.job.id, errors[h.job.id])
+            del self._held[h.job.id]
+        if broken:
+            lost = broken + list(self._held.values())
+            self._restart("a solver process died", settled=tuple(self._held))
+            for h in lost:
+                queue.recover(self.factory, h.job.id, lease=h.job.lease, why="its solver process died")
+
+    def _watch(self) -> None:
+        """Heartbeat for jobs whose solver has not started yet; kill the pool for a job that is
+        stale, past its timeout, or no longer this attempt's (see the module docstring)."""
+        if not self._held:
+            return
+        with self.factory() as session:
+            rows = {r.id: r for r in session.execute(
+                select(JobRow.id, JobRow.status, JobRow.lease, JobRow.heartbeat_at, JobRow.solver_pid)
+                .where(JobRow.id.in_(list(self._held))))}
+        now, stale_after = time.monotonic(), self.settings.stale_after_seconds
+        for job_id, h in list(self._held.items()):
+            r = rows.get(job_id)
+            if h.future.done():
+                continue
+            if r is None or r.lease != h.job.lease:
+                # recovered (stale) while its solver still runs here: kill that zombie
+                self._restart(f"job {job_id} was recovered from this attempt, whose solver still ran",
+                              settled=(job_id,))
+                return
+            if r.status is not JobStatus.RUNNING:
+                continue  # its solver wrote the final status; the future completes next
+            if r.solver_pid is not None and h.started_at is None:
+                h.started_at = now  # seen within one watch interval of the solver's first beat
+            timeout = self.settings.job_timeout_seconds
+            if h.started_at is not None and now - h.started_at > timeout:
+                if queue.finish(self.factory, job_id, JobStatus.FAILED, lease=h.job.lease, message="timed out",
+                                error=f"timed out: still running {timeout:g} s after its solver process started "
+                                      f"it, the job timeout (ROBOCAL_JOB_TIMEOUT_SECONDS); that process was killed"):
+                    self._restart(f"job {job_id} timed out after {timeout:g} s", settled=(job_id,))
+                    return
+                continue
+            if r.solver_pid is None and now - h.claimed_at < self.start_grace_seconds:
+                queue.heartbeat(self.factory, job_id, lease=h.job.lease)  # a cold spawn: cover it
+                continue
+            beat = queue.as_aware(r.heartbeat_at)
+            if beat is None or (utcnow() - beat).total_seconds() > stale_after:
+                why = (f"its solver process (pid {r.solver_pid}) sent no heartbeat for {stale_after:g} s "
+                       f"(stopped or stuck) and was killed" if r.solver_pid is not None else
+                       f"no solver process started it within {self.start_grace_seconds:g} s")
+                # kill first: should the recovery write fail, the job still goes stale and is recovered
+                self._restart(f"job {job_id}: {why}", settled=(job_id,))
+                queue.recover(self.factory, job_id, lease=h.job.lease, why=why)
+                return
 
     def _loop(self) -> None:
-        last_recovery = last_beat = time.monotonic()
+        last_recovery = last_watch = time.monotonic()
         while not self._stop.is_set():
             try:
-                self._running = {j: f for j, f in self._running.items() if not f.done()}
-                if time.monotonic() - last_beat > self.settings.heartbeat_seconds:
-                    # cover the jobs this pool holds until (and while) their solver process
-                    # beats itself: a cold spawn must not look like a lost worker
-                    last_beat = time.monotonic()
-                    for job_id in self._running:
-                        queue.heartbeat(self.factory, job_id)
-                if len(self._running) < self.processes:
+                self._reap()
+                if time.monotonic() - last_watch > self.settings.heartbeat_seconds:
+                    last_watch = time.monotonic()
+                    self._watch()
+                if len(self._held) < self.processes:
                     job = queue.claim(self.factory, self.worker_id)
                     if job is not None:
                         self._submit(job)
@@ -158,7 +299,7 @@ class WorkerPool:
                     recovered = queue.recover_stale(self.factory, self.settings.stale_after_seconds)
                     if recovered:
                         log.warning("recovered stale jobs %s", recovered)
-            except Exception:  # noqa: BLE001 — keep dispatching; the database may be busy
+            except Exception:  # keep dispatching; the database may be busy
                 log.exception("dispatcher error")
             self._stop.wait(0.1)
 
@@ -168,7 +309,5 @@ class WorkerPool:
             self._thread.join(timeout=timeout)
         if self._executor is not None:
             # solver processes hold no state worth waiting for: stop them, hand their jobs back
-            for proc in list((getattr(self._executor, "_processes", None) or {}).values()):
-                proc.terminate()
-            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._kill_processes(wait=True)
             queue.requeue_own(self.factory, self.worker_id)

@@ -3,22 +3,30 @@
 * enqueue: a `queued` row, added in the caller's transaction (so a run and its job are
   created together or not at all);
 * claim: one atomic `UPDATE … WHERE id = (SELECT … LIMIT 1) RETURNING` — on PostgreSQL the
-  inner select takes `FOR UPDATE SKIP LOCKED`, so several workers share the queue;
+  inner select takes `FOR UPDATE SKIP LOCKED`, so several workers share the queue; it gives
+  the attempt a fresh random lease token;
+* lease: every write of an attempt — heartbeat, progress, result, final status, hand-back —
+  is guarded by `id = :id AND status = running AND lease = :lease` (`attempt_owns`), so an
+  attempt that was recovered meanwhile (a stopped solver woken up, a partitioned worker)
+  changes nothing: its heartbeat tells it to stop, its result write raises Conflict;
 * heartbeat: the running job's row is touched every few seconds and carries progress;
-  it answers whether a cancel was requested (cooperative cancel);
+  it answers whether the attempt should stop (a cancel was requested, or the job is no
+  longer this attempt's);
 * recovery: `running` rows whose heartbeat is older than the stale limit go back to
-  `queued` (or `failed` after max attempts) — a crash or a SIGKILL loses nothing;
+  `queued` (or `failed` after max attempts), their lease cleared — a crash or a SIGKILL
+  loses nothing;
 * finish: the final status, once; a job body writes its result idempotently (keyed by
   its own ids), so running it twice stores it once.
 """
 
 from __future__ import annotations
 
+import secrets
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import ColumnElement, and_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from ..core.db import utcnow
@@ -31,6 +39,16 @@ class ClaimedJob:
     kind: str
     payload: dict[str, Any]
     attempts: int
+    lease: str  # this attempt's token: every write of the attempt names it
+
+
+def attempt_owns(job_id: int, lease: str | None) -> ColumnElement[bool]:
+    """SQL condition: job `job_id` is running under the attempt that holds `lease` — the
+    guard of every write an attempt makes (there is no write without a lease: a job body
+    runs only after a `claim`, also when a test calls it directly). `None` matches only
+    a running row that has no lease, one claimed before leases existed (`IS NULL`)."""
+    return and_(JobRow.id == job_id, JobRow.status == JobStatus.RUNNING, JobRow.lease.is_(None) if lease is None
+                else JobRow.lease == lease)
 
 
 def enqueue(session: Session, *, kind: str, payload: dict[str, Any], max_attempts: int = 3) -> JobRow:
@@ -53,40 +71,48 @@ def claim(factory: sessionmaker[Session], worker_id: str) -> ClaimedJob | None:
             update(JobRow)
             .where(JobRow.id == oldest.scalar_subquery(), JobRow.status == JobStatus.QUEUED)
             .values(status=JobStatus.RUNNING, worker_id=worker_id, started_at=now, heartbeat_at=now,
-                    attempts=JobRow.attempts + 1, message="started")
-            .returning(JobRow.id, JobRow.kind, JobRow.payload, JobRow.attempts)
+                    attempts=JobRow.attempts + 1, message="started", lease=secrets.token_hex(16), solver_pid=None)
+            .returning(JobRow.id, JobRow.kind, JobRow.payload, JobRow.attempts, JobRow.lease)
         )
         row = session.execute(stmt).first()
         session.commit()
     if row is None:
         return None
-    return ClaimedJob(id=int(row.id), kind=str(row.kind), payload=dict(row.payload), attempts=int(row.attempts))
+    return ClaimedJob(id=int(row.id), kind=str(row.kind), payload=dict(row.payload), attempts=int(row.attempts),
+                      lease=str(row.lease))
 
 
-def heartbeat(factory: sessionmaker[Session], job_id: int, *, progress: float | None = None,
-              message: str | None = None) -> bool:
-    """Touch the running job (and store progress); returns True when a cancel was requested."""
+def heartbeat(factory: sessionmaker[Session], job_id: int, *, lease: str, progress: float | None = None,
+              message: str | None = None, solver_pid: int | None = None) -> bool:
+    """Touch the job while attempt `lease` owns it (and store progress, and the pid of the
+    solver process running it). Returns True when the attempt should stop: a cancel was
+    requested, or the job is no longer this attempt's (recovered, finished) — nothing was written."""
     values: dict[str, Any] = {"heartbeat_at": utcnow()}
     if progress is not None:
         values["progress"] = float(min(max(progress, 0.0), 1.0))
     if message is not None:
         values["message"] = message[:500]
+    if solver_pid is not None:
+        values["solver_pid"] = solver_pid
     with factory() as session:
-        session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.status == JobStatus.RUNNING).values(**values))
-        cancel = session.scalar(select(JobRow.cancel_requested).where(JobRow.id == job_id))
+        row = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
+                              .returning(JobRow.cancel_requested)).first()
         session.commit()
-    return bool(cancel)
+    return row is None or bool(row.cancel_requested)
 
 
-def finish(factory: sessionmaker[Session], job_id: int, status: JobStatus, *, message: str = "",
-           error: str | None = None) -> None:
-    """Final status of a running job (a job already finished is left as it is)."""
+def finish(factory: sessionmaker[Session], job_id: int, status: JobStatus, *, lease: str,
+           message: str = "", error: str | None = None) -> bool:
+    """Final status of the job while attempt `lease` owns it (a job already finished, or
+    recovered from this attempt, is left as it is). Returns whether it was written."""
     with factory() as session:
         values: dict[str, Any] = {"status": status, "finished_at": utcnow(), "message": message[:500], "error": error}
         if status is JobStatus.SUCCEEDED:
             values["progress"] = 1.0
-        session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.status == JobStatus.RUNNING).values(**values))
+        written = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
+                                  .returning(JobRow.id)).first()
         session.commit()
+    return written is not None
 
 
 def request_cancel(session: Session, job_id: int) -> JobRow | None:
@@ -105,38 +131,53 @@ def request_cancel(session: Session, job_id: int) -> JobRow | None:
     return job
 
 
+def _lose_attempt(session: Session, job: JobRow, why: str) -> bool:
+    """Count `job`'s current attempt as lost: back to the queue, or failed after
+    `max_attempts`; its lease cleared. Guarded by the lease read with the row, so an attempt
+    that was re-claimed in between is left alone. Returns whether it was written."""
+    if job.attempts >= job.max_attempts:
+        values: dict[str, Any] = {"status": JobStatus.FAILED, "finished_at": utcnow(),
+                                  "error": f"worker lost {job.attempts} times ({why})"}
+    else:
+        values = {"status": JobStatus.QUEUED,
+                  "message": f"recovered after a lost worker (attempt {job.attempts} of {job.max_attempts}): {why}"}
+    values.update(worker_id=None, lease=None, solver_pid=None)
+    written = session.execute(update(JobRow).where(attempt_owns(job.id, job.lease)).values(**values)
+                              .returning(JobRow.id)).first()
+    return written is not None
+
+
 def recover_stale(factory: sessionmaker[Session], stale_after_seconds: float) -> list[int]:
     """Re-queue running jobs whose heartbeat is older than the limit (fail them after
     `max_attempts`). Returns the ids that were re-queued or failed."""
     limit = utcnow() - timedelta(seconds=stale_after_seconds)
     with factory() as session:
-        stale = session.scalars(select(JobRow).where(JobRow.status == JobStatus.RUNNING)).all()
-        touched = []
-        for job in stale:
-            beat = job.heartbeat_at
-            if beat is not None and beat.tzinfo is None:  # SQLite returns naive UTC
-                beat = beat.replace(tzinfo=timezone.utc)
-            if beat is not None and beat >= limit:
-                continue
-            touched.append(job.id)
-            if job.attempts >= job.max_attempts:
-                job.status = JobStatus.FAILED
-                job.finished_at = utcnow()
-                job.error = f"worker lost {job.attempts} times (no heartbeat for {stale_after_seconds:g} s)"
-            else:
-                job.status = JobStatus.QUEUED
-                job.worker_id = None
-                job.message = f"recovered after a lost worker (attempt {job.attempts} of {job.max_attempts})"
+        running = session.scalars(select(JobRow).where(JobRow.status == JobStatus.RUNNING)).all()
+        stale = [job for job in running if (beat := as_aware(job.heartbeat_at)) is None or beat < limit]
+        why = f"no heartbeat for {stale_after_seconds:g} s"
+        touched = [job.id for job in stale if _lose_attempt(session, job, why)]
         session.commit()
     return touched
 
 
-def requeue(factory: sessionmaker[Session], job_id: int) -> None:
-    """Hand one running job back to the queue without counting the attempt (it never ran)."""
+def recover(factory: sessionmaker[Session], job_id: int, *, lease: str, why: str) -> bool:
+    """Count attempt `lease` of the job as lost, as `recover_stale` does for a stale one (its
+    solver process died or was killed). Returns whether the job was re-queued or failed."""
     with factory() as session:
-        session.execute(update(JobRow).where(JobRow.id == job_id, JobRow.status == JobStatus.RUNNING)
-                        .values(status=JobStatus.QUEUED, worker_id=None, message="re-queued: solver pool restarted",
-                                attempts=JobRow.attempts - 1))
+        job = session.scalars(select(JobRow).where(attempt_owns(job_id, lease))).one_or_none()
+        lost = job is not None and _lose_attempt(session, job, why)
+        session.commit()
+    return lost
+
+
+def requeue(factory: sessionmaker[Session], job_id: int, *, lease: str,
+            message: str = "re-queued: solver pool restarted") -> None:
+    """Hand attempt `lease` of the job back to the queue without counting it (its solver was
+    stopped through no fault of its own)."""
+    with factory() as session:
+        session.execute(update(JobRow).where(attempt_owns(job_id, lease))
+                        .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
+                                message=message[:500], attempts=JobRow.attempts - 1))
         session.commit()
 
 
@@ -144,8 +185,8 @@ def requeue_own(factory: sessionmaker[Session], worker_id: str) -> int:
     """On a clean shutdown, hand this worker's running jobs back to the queue."""
     with factory() as session:
         res = session.execute(update(JobRow).where(JobRow.status == JobStatus.RUNNING, JobRow.worker_id == worker_id)
-                              .values(status=JobStatus.QUEUED, worker_id=None, message="re-queued at shutdown",
-                                      attempts=JobRow.attempts - 1))
+                              .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
+                                      message="re-queued at shutdown", attempts=JobRow.attempts - 1))
         session.commit()
         return int(res.rowcount or 0)
 

@@ -1,5 +1,7 @@
 """What a job of each kind runs. A task body gets a `JobContext` and must be idempotent:
-it writes its result keyed by its own ids, so a re-run after a crash stores it once."""
+it writes its result keyed by its own ids, so a re-run after a crash stores it once; and
+only while its attempt still owns the job (`JobContext.owns_job`), so an attempt that was
+recovered meanwhile stores nothing."""
 
 from __future__ import annotations
 
@@ -7,7 +9,11 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from sqlalchemy import Exists, select
 from sqlalchemy.orm import Session, sessionmaker
+
+from ..models import JobRow
+from .queue import attempt_owns
 
 
 class JobCancelled(Exception):
@@ -16,11 +22,12 @@ class JobCancelled(Exception):
 
 @dataclass
 class JobContext:
-    """What a task body sees: its job, a session factory, and the progress reporter.
+    """What a task body sees: its job, a session factory, the progress reporter, and the
+    lease of this attempt.
 
     `progress(fraction, message)` stores progress and heartbeat and raises `JobCancelled`
-    when the job was asked to stop; `should_continue(fraction, message)` is the same as a
-    boolean, the shape `robocal.identify(callback=…)` expects.
+    when the job was asked to stop (or is no longer this attempt's); `should_continue(fraction,
+    message)` is the same as a boolean, the shape `robocal.identify(callback=…)` expects.
     """
 
     job_id: int
@@ -28,6 +35,14 @@ class JobContext:
     payload: dict[str, Any]
     session_factory: sessionmaker[Session]
     report: Callable[[float, str], bool]
+    lease: str
+
+    def owns_job(self) -> Exists:
+        """SQL condition, true while this attempt still owns its job (running, under this
+        lease): the guard of every result write. Put it in the WHERE of the write itself
+        (`UPDATE … WHERE <keys> AND <owns_job>`), or, for a write of several statements,
+        check `select(ctx.owns_job())` in the same transaction after them, before the commit."""
+        return select(JobRow.id).where(attempt_owns(self.job_id, self.lease)).exists()
 
     def progress(self, fraction: float, message: str) -> None:
         if self.report(fraction, message):
