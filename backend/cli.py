@@ -20,7 +20,6 @@ SQLAlchemy are imported when a command runs, so `robocal --help` works without t
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import logging
 import signal
 import sys
@@ -86,13 +85,20 @@ def settings_from_args(args: argparse.Namespace) -> Any:
     return Settings(**overrides)
 
 
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+def exposure_warnings(settings: Any) -> list[str]:
+    """What `serve` tells the operator about a non-loopback bind: the API port and the viewer's."""
+    if settings.is_loopback_bind():
+        return []
+    viewer = f"the 3D viewer (port {settings.viewer_port}, or the next free one)" if settings.viewer else ""
+    if settings.api_token is None:
+        also = f", and {viewer} is open to them too: anyone can watch it and drive it" if viewer else ""
+        return [f"robocal: warning: serving on {settings.host} without ROBOCAL_API_TOKEN: anyone who reaches "
+                f"port {settings.port} can write{also}"]
+    if viewer:
+        return [f"robocal: note: {viewer} is reachable on {settings.host} too and asks for ROBOCAL_API_TOKEN: "
+                "the dashboard passes it (enter the token there); elsewhere open the viewer once with "
+                "?token=<ROBOCAL_API_TOKEN>"]
+    return []
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -108,9 +114,8 @@ def serve(args: argparse.Namespace) -> int:
             raise
         print(f"robocal: error: {_SERVICE_HINT} ({exc})", file=sys.stderr)
         return 2
-    if not _is_loopback(settings.host) and settings.api_token is None:
-        print(f"robocal: warning: serving on {settings.host} without ROBOCAL_API_TOKEN: "
-              "anyone who reaches this port can write", file=sys.stderr)
+    for line in exposure_warnings(settings):
+        print(line, file=sys.stderr)
     shown = f"[{settings.host}]" if ":" in settings.host else settings.host
     print(f"robocal workbench on http://{shown}:{settings.port} (data in {settings.data_dir.resolve()}, "
           f"{settings.workers} solver process{'es' if settings.workers != 1 else ''})", file=sys.stderr, flush=True)

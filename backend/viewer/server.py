@@ -24,6 +24,10 @@ the selection shows in every open tab — the last selection wins.
 Threads: every database read and scene update runs on the viewer's own worker thread
 (one, so updates never interleave); GUI callbacks, which viser calls on its own threads,
 only queue work there. Nothing here runs on the FastAPI event loop.
+
+Safety: names and messages from the database reach the GUI only through `text.SafeGui`
+(shown as text, never as HTML or markdown); viser's HTTP and websocket handshake goes
+through `guard.ViewerGuard` (Host allow-list, same-site websocket, the API token off loopback).
 """
 
 from __future__ import annotations
@@ -50,7 +54,9 @@ from ..models import JobStatus
 from ..services.campaigns import load_measurements
 from ..services.robots import load_robot_model
 from ..services.runs import calibrated_model, finished_run, list_runs
+from .guard import ViewerGuard, start_guarded_viser
 from .scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, to_scene_m
+from .text import Markdown, SafeGui, to_plain
 
 log = logging.getLogger("robocal.viewer")
 
@@ -64,7 +70,7 @@ START_TIMEOUT_S = 15.0
 SELECT_TIMEOUT_S = 60.0
 DEFAULT_EXAGGERATION = 100.0
 
-LEGEND = """\
+LEGEND = Markdown("""\
 <span style="color:rgb{n}">■</span> nominal model ·
 <span style="color:rgb{c}">■</span> calibrated model ·
 <span style="color:rgb{m}">●</span> measured TCP (validation poses)
@@ -73,7 +79,7 @@ Error lines start at each model's predicted TCP and point toward the measurement
 × the exaggeration (orange: measured − calibrated, grey-blue: measured − nominal).
 Lengths in the scene are metres. The arms are true to their models (they differ by
 millimetres) unless "Arm difference ×" moves the calibrated one k times as far from the nominal.
-""".format(n=NOMINAL_COLOR, c=CALIBRATED_COLOR, m=MEASURED_COLOR)
+""".format(n=NOMINAL_COLOR, c=CALIBRATED_COLOR, m=MEASURED_COLOR))
 
 
 # --- what a run shows (read through the services) -------------------------------------------
@@ -102,13 +108,13 @@ class RunView:
         """(N, 3) TCP positions the calibrated model predicts at the validation poses."""
         return tcp_position(self.calibrated, self.q) if len(self.q) else np.zeros((0, 3))
 
-    def summary(self) -> str:
-        rms = ""
+    def summary(self) -> Markdown:
+        rms = Markdown("")
         if self.rms_before_mm is not None and self.rms_after_mm is not None:
-            rms = f" · RMS {self.rms_before_mm:.3f} → {self.rms_after_mm:.3f} mm"
-        missing = f" ({len(self.missing_pose_ids)} no longer stored)" if self.missing_pose_ids else ""
-        return (f"**Run #{self.run_id}** · {self.scheme} · {self.nominal.name}  \n"
-                f"validation: {len(self.pose_ids)} poses{missing}{rms}")
+            rms = Markdown(" · RMS {:.3f} → {:.3f} mm").format(self.rms_before_mm, self.rms_after_mm)
+        missing = Markdown(" ({} no longer stored)" if self.missing_pose_ids else "").format(len(self.missing_pose_ids))
+        return Markdown("**Run #{}** · {} · {}  \nvalidation: {} poses{}{}").format(
+            self.run_id, self.scheme, self.nominal.name, len(self.pose_ids), missing, rms)
 
 
 def load_run_view(session: Session, run_id: int) -> RunView:
@@ -137,14 +143,14 @@ def load_run_view(session: Session, run_id: int) -> RunView:
 
 
 def finished_run_labels(session: Session) -> dict[str, int]:
-    """Dropdown label -> run id of every succeeded run, newest first."""
+    """Dropdown label (as the selector shows it) -> run id of every succeeded run, newest first."""
     out: dict[str, int] = {}
     for run in reversed(list_runs(session)):
         if run.job is None or run.job.status is not JobStatus.SUCCEEDED or run.result is None:
             continue
         rms = _finite(((run.result.get("validation") or {}).get("after") or {}).get("rms"))
         tail = "" if rms is None else f" · {rms:.3f} mm"
-        out[f"#{run.id} {run.scheme} · {run.result.get('robot', run.robot_id)}{tail}"] = run.id
+        out[to_plain(f"#{run.id} {run.scheme} · {run.result.get('robot', run.robot_id)}{tail}")] = run.id
     return out
 
 
@@ -176,8 +182,11 @@ class ViewerGui:
 class ViewerHandle:
     """A running viewer: select a run, move the joints, hand out the address, stop."""
 
-    def __init__(self, server: viser.ViserServer, *, factory: sessionmaker[Session], settings: Settings) -> None:
+    def __init__(self, server: viser.ViserServer, *, factory: sessionmaker[Session], settings: Settings,
+                 token_required: bool = False) -> None:
         self.server = server
+        self.token_required = token_required   # the page asks for the API token (see guard.py)
+        self._gui_api = SafeGui(server.gui)      # all GUI text goes through text.py
         self._factory = factory
         self._settings = settings
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="robocal-viewer")
@@ -345,11 +354,12 @@ class ViewerHandle:
         with self.server.atomic():
             self._draw_arms()
 
-    def _go_to_pose(self, pose_id: str) -> None:
+    def _go_to_pose(self, shown: str) -> None:
         view = self._run
-        if view is None or pose_id not in view.pose_ids:
+        rows = [i for i, p in enumerate(view.pose_ids) if to_plain(p) == shown] if view is not None else []
+        if not rows:   # FREE_JOINTS, or a pose of a run no longer shown
             return
-        self._q = view.q[view.pose_ids.index(pose_id)].copy()
+        self._q = view.q[rows[0]].copy()
         with self._sync():
             self._write_sliders()
         with self.server.atomic():
@@ -413,9 +423,9 @@ class ViewerHandle:
 
     # --- GUI ----------------------------------------------------------------------------------
     def _build_gui(self) -> ViewerGui:
-        gui = self.server.gui
+        gui = self._gui_api
         gui.configure_theme(control_width="medium", show_share_button=False)  # no internet on a cell PC
-        gui.add_markdown("**robocal** · nominal vs calibrated arm")
+        gui.add_markdown(Markdown("**robocal** · nominal vs calibrated arm"))
         run = gui.add_dropdown("Run", [NO_RUNS], hint="finished identification runs, newest first")
         refresh = gui.add_button("Refresh runs", hint="re-read the finished runs from the database")
         info = gui.add_markdown("No run selected.")
@@ -468,7 +478,7 @@ class ViewerHandle:
         except Exception as exc:  # noqa: BLE001
             log.warning("3D viewer: run %d could not be shown: %s", run_id, exc)
             with self._sync():
-                self.gui.info.content = f"Run #{run_id} could not be shown: {exc}"
+                self.gui.info.content = Markdown("Run #{} could not be shown: {}").format(run_id, exc)
 
     def _rebuild_joint_sliders(self, robot: Robot) -> None:
         for s in self.gui.joints:
@@ -479,7 +489,7 @@ class ViewerHandle:
             for i, (joint, (lo, hi)) in enumerate(zip(robot.joints, robot.joint_limits)):
                 angle = joint.type is JointType.REVOLUTE
                 scale = math.degrees(1.0) if angle else 1.0
-                slider = self.server.gui.add_slider(
+                slider = self._gui_api.add_slider(
                     f"J{i + 1} ({'deg' if angle else 'mm'})", min=float(lo * scale), max=float(hi * scale),
                     step=0.1, initial_value=float(home[i] * scale))
                 slider.on_update(self._on_joint_slider)
@@ -555,14 +565,15 @@ def _can_bind(host: str) -> OSError | None:
     return None
 
 
-def _start_viser(host: str, port: int, timeout: float) -> viser.ViserServer:
-    """`viser.ViserServer(host, port)` in a helper thread: viser's start waits forever when
-    its port search fails without an OSError, so give up after `timeout` seconds."""
+def _start_viser(host: str, port: int, timeout: float, guard: ViewerGuard) -> viser.ViserServer:
+    """`viser.ViserServer(host, port)` behind `guard`, in a helper thread: viser's start waits
+    forever when its port search fails without an OSError, so give up after `timeout` seconds."""
     box: dict[str, Any] = {}
 
     def start() -> None:
         try:
-            box["server"] = viser.ViserServer(host=host, port=port, label="robocal 3D view", verbose=False)
+            box["server"] = start_guarded_viser(guard, host=host, port=port, label="robocal 3D view",
+                                                lock_timeout=timeout)
         except BaseException as exc:  # noqa: BLE001 — reported to the caller
             box["error"] = exc
 
@@ -576,27 +587,30 @@ def _start_viser(host: str, port: int, timeout: float) -> viser.ViserServer:
     return box["server"]
 
 
-def start_viewer(*, settings: Settings, factory: sessionmaker[Session],
-                 start_timeout: float = START_TIMEOUT_S) -> ViewerHandle | None:
+def start_viewer(*, settings: Settings, factory: sessionmaker[Session], start_timeout: float = START_TIMEOUT_S,
+                 guard: ViewerGuard | None = None) -> ViewerHandle | None:
     """Start the 3D viewer on `settings.host` / `settings.viewer_port` (next free port if
-    taken). Returns None, logged, when it cannot start: the app runs without it."""
+    taken), behind `guard` (default `ViewerGuard.from_settings(settings)`). Returns None,
+    logged, when it cannot start: the app runs without it."""
+    guard = guard or ViewerGuard.from_settings(settings)
     host, port = settings.host, settings.viewer_port
     problem = _can_bind(host)
     if problem is not None:
         log.error("3D viewer not started: cannot bind %s (%s); the app runs without it", host, problem)
         return None
     try:
-        server = _start_viser(host, port, start_timeout)
+        server = _start_viser(host, port, start_timeout, guard)
     except Exception as exc:  # noqa: BLE001
         log.error("3D viewer not started on %s:%s (%s); the app runs without it", host, port, exc)
         return None
     try:
-        handle = ViewerHandle(server, factory=factory, settings=settings)
+        handle = ViewerHandle(server, factory=factory, settings=settings, token_required=guard.token is not None)
     except Exception:
         log.exception("3D viewer not started: building its GUI failed; the app runs without it")
         server.stop()
         return None
     if port and handle.port != port:
         log.warning("3D viewer: port %d is taken, viser took %d instead", port, handle.port)
-    log.info("3D viewer at http://%s:%d/", _url_host(host), handle.port)
+    log.info("3D viewer at http://%s:%d/%s", _url_host(host), handle.port,
+             " (asks for the API token: ?token=…)" if handle.token_required else "")
     return handle

@@ -295,10 +295,21 @@
   async function renderViewer() {
     const box = byId("viewer-box");
     try {
-      const v = await api(`/api/viewer?run_id=${runId}`);
+      // showing the run switches every open viewer tab: a write (it carries the token when one is set);
+      // without the token the viewer is still shown, at the run it shows already
+      let v, note = null;
+      try {
+        v = await api("/api/viewer", { method: "POST", json: { run_id: runId } });
+      } catch (e) {
+        if (!(e instanceof RC.ApiError && e.status === 401)) throw e;
+        v = await api("/api/viewer");
+        note = " (enter the API token at the top right to show this run: the viewer shows the run chosen last)";
+      }
       if (!v || !v.url) throw new RC.ApiError(503, "the API gave no viewer URL", "GET", "/api/viewer");
-      fill(box, h("p", { class: "hint", id: "viewer-status" }, "Served by the workbench's viser process: ", h("a", { href: v.url, target: "_blank", rel: "noopener", id: "viewer-open" }, "open in a new tab")),
-        h("iframe", { id: "viewer-frame", class: "viewer", src: v.url, title: `3D view of run ${runId}` }));
+      // a viewer reachable from other PCs asks for the token once (then it keeps a cookie)
+      const src = v.token_required && RC.token() ? `${v.url}?token=${encodeURIComponent(RC.token())}` : v.url;
+      fill(box, h("p", { class: "hint", id: "viewer-status" }, "Served by the workbench's viser process: ", h("a", { href: src, target: "_blank", rel: "noopener", id: "viewer-open" }, "open in a new tab"), note && h("span", { class: "muted" }, note)),
+        h("iframe", { id: "viewer-frame", class: "viewer", src, title: `3D view of run ${runId}` }));
     } catch (e) {
       if (e instanceof RC.ApiError && e.status === 409) {
         // the run has no result yet: say so, and ask again once the job has finished

@@ -4,8 +4,14 @@ viser's client page served from the installed package."""
 
 from __future__ import annotations
 
+import base64
+import html
+import http.client
+import inspect
 import logging
 import math
+import os
+import re
 import socket
 import urllib.request
 from dataclasses import asdict
@@ -15,9 +21,12 @@ from typing import Iterator
 import numpy as np
 import pytest
 import viser
+import websockets.sync.client
 from fastapi.testclient import TestClient
+from markdown_it import MarkdownIt
 from scipy.spatial.transform import Rotation
 from sqlalchemy import insert
+from websockets.exceptions import InvalidStatus
 
 import robocal
 from robocal.kinematics import link_frames, tcp_position
@@ -29,10 +38,13 @@ from backend.main import create_app
 from backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
 from backend.services.robots import load_robot_model
 from backend.services.runs import calibrated_model
+from backend.viewer import guard as viewer_guard
 from backend.viewer import server as viewer_server
+from backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
 from backend.viewer.scene import (CALIBRATED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, residual_segments,
                                   scene_frames, to_scene_m, wxyz_from_matrix)
 from backend.viewer.server import ViewerHandle, start_viewer
+from backend.viewer.text import Markdown, to_markdown, to_plain
 from backend.worker import queue
 from backend.worker.tasks import JobContext
 
@@ -181,12 +193,12 @@ def _execute_queued(factory) -> None:
 
     while (job := queue.claim(factory, "test")) is not None:
         execute_run(JobContext(job_id=job.id, kind=job.kind, payload=dict(job.payload), session_factory=factory,
-                               report=lambda f, m: False))
-        queue.finish(factory, job.id, JobStatus.SUCCEEDED, message="done")
+                               report=lambda f, m: False, lease=job.lease))
+        queue.finish(factory, job.id, JobStatus.SUCCEEDED, lease=job.lease, message="done")
 
 
-def _post_run(client: TestClient, **body) -> int:
-    r = client.post("/api/runs", json=body)
+def _post_run(client: TestClient, *, headers: dict[str, str] | None = None, **body) -> int:
+    r = client.post("/api/runs", json=body, headers=headers)
     assert r.status_code == 202, r.text
     return r.json()["run"]["id"]
 
@@ -199,11 +211,11 @@ def viewer_client(tmp_path: Path) -> Iterator[TestClient]:
         yield c
 
 
-@pytest.fixture
-def runs(viewer_client: TestClient) -> dict[str, int]:
+def _seed_runs(client: TestClient, *, headers: dict[str, str] | None = None, robot_name: str | None = None,
+               campaign_name: str = "ident", pose_ids: list[str] | None = None) -> dict[str, int]:
     """Finished runs: 'full' on a validation campaign, 'frames' on a split; 'queued' unsolved."""
-    client = viewer_client
-    r = client.post("/api/robots", json={"builtin": "rs010n", "tool": {"z": 100.0}})
+    body = {"builtin": "rs010n", "tool": {"z": 100.0}} | ({} if robot_name is None else {"name": robot_name})
+    r = client.post("/api/robots", json=body, headers=headers)
     assert r.status_code == 201, r.text
     robot_id = r.json()["id"]
     factory = client.app.state.session_factory
@@ -211,15 +223,23 @@ def runs(viewer_client: TestClient) -> dict[str, int]:
         nominal = load_robot_model(s, robot_id)
     true, ident = simulate_campaign(nominal, n_poses=40, rng=0, sigma=(0.5, math.radians(0.03)), instrument=TRACKER)
     rng = np.random.default_rng(7)
-    valid = measure(true, sample_regular_joints(nominal, 12, rng), TRACKER, rng, ids=[f"V{i}" for i in range(12)])
-    cid, vid = _add_campaign(factory, robot_id, ident, "ident"), _add_campaign(factory, robot_id, valid, "valid")
-    out = {"full": _post_run(client, robot_id=robot_id, campaign_id=cid, validation_campaign_id=vid, scheme="full"),
-           "frames": _post_run(client, robot_id=robot_id, campaign_id=cid, scheme="frames",
-                               split={"fraction": 0.75, "seed": 3})}
+    valid = measure(true, sample_regular_joints(nominal, 12, rng), TRACKER, rng,
+                    ids=pose_ids or [f"V{i}" for i in range(12)])
+    cid = _add_campaign(factory, robot_id, ident, campaign_name)
+    vid = _add_campaign(factory, robot_id, valid, f"{campaign_name} (validation)")
+    post = lambda **kw: _post_run(client, headers=headers, **kw)  # noqa: E731
+    out = {"full": post(robot_id=robot_id, campaign_id=cid, validation_campaign_id=vid, scheme="full"),
+           "frames": post(robot_id=robot_id, campaign_id=cid, scheme="frames", split={"fraction": 0.75, "seed": 3})}
     _execute_queued(factory)
-    out["queued"] = _post_run(client, robot_id=robot_id, campaign_id=cid, scheme="frames")
+    out["queued"] = post(robot_id=robot_id, campaign_id=cid, scheme="frames")
     out["robot_id"] = robot_id
     return out
+
+
+@pytest.fixture
+def runs(viewer_client: TestClient) -> dict[str, int]:
+    """Finished runs: 'full' on a validation campaign, 'frames' on a split; 'queued' unsolved."""
+    return _seed_runs(viewer_client)
 
 
 def _models(client: TestClient, run_id: int) -> tuple[robocal.Robot, robocal.Robot, dict]:
@@ -327,18 +347,32 @@ def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, ru
 
 def test_api_viewer_selects_the_run_and_serves_the_client(viewer_client: TestClient, runs: dict[str, int]) -> None:
     viewer: ViewerHandle = viewer_client.app.state.viewer
-    r = viewer_client.get("/api/viewer", params={"run_id": runs["full"]})
+    r = viewer_client.post("/api/viewer", json={"run_id": runs["full"]})
     assert r.status_code == 200, r.text
     body = r.json()
-    assert body == {"url": f"http://127.0.0.1:{viewer.port}/", "port": viewer.port, "run_id": runs["full"]}
+    assert body == {"url": f"http://127.0.0.1:{viewer.port}/", "port": viewer.port, "run_id": runs["full"],
+                    "token_required": False}
     assert viewer.run is not None and viewer.run.run_id == runs["full"]
     assert viewer_client.get("/api/viewer").json()["run_id"] is None and viewer.run.run_id == runs["full"]
+    # the dashboard's way: POST (a write: it changes what every open tab shows)
+    r = viewer_client.post("/api/viewer", json={"run_id": runs["frames"]})
+    assert r.status_code == 200 and r.json()["run_id"] == runs["frames"], r.text
+    assert viewer.run.run_id == runs["frames"]
+    assert viewer_client.post("/api/viewer", json={"run_id": 9999}).status_code == 404
+    assert viewer_client.post("/api/viewer", json={"run_id": runs["queued"]}).status_code == 409
+    assert viewer_client.post("/api/viewer", json={}).status_code == 422
+    assert viewer_client.post("/api/viewer", json={"run_id": runs["full"]}).status_code == 200
 
-    r = viewer_client.get("/api/viewer", params={"run_id": 9999})
+    r = viewer_client.post("/api/viewer", json={"run_id": 9999})
     assert r.status_code == 404 and "9999" in r.json()["detail"]
-    r = viewer_client.get("/api/viewer", params={"run_id": runs["queued"]})
+    r = viewer_client.post("/api/viewer", json={"run_id": runs["queued"]})
     assert r.status_code == 409 and "no result" in r.json()["detail"]
     assert viewer.run.run_id == runs["full"]   # a refused selection changes nothing shown
+    # GET only reads: a query string selects nothing (a GET must never change shared state)
+    r = viewer_client.get("/api/viewer", params={"run_id": runs["frames"]})
+    assert r.status_code == 200 and r.json()["run_id"] is None
+    viewer.wait_idle()
+    assert viewer.run.run_id == runs["full"]
 
     # viser's own client page, from the installed package (no internet)
     with urllib.request.urlopen(body["url"], timeout=10) as page:
@@ -349,7 +383,7 @@ def test_api_viewer_selects_the_run_and_serves_the_client(viewer_client: TestCli
 
 
 def test_api_viewer_is_503_when_off(client: TestClient) -> None:
-    r = client.get("/api/viewer", params={"run_id": 1})
+    r = client.get("/api/viewer")
     assert r.status_code == 503
     assert r.json()["detail"] == "the 3D viewer is not running: it is off (ROBOCAL_VIEWER=false)"
 
@@ -390,3 +424,216 @@ def test_viewer_that_cannot_start_is_none_and_the_app_runs(tmp_path: Path, monke
         assert r.status_code == 503 and "failed to start" in r.json()["detail"]
         assert c.get("/api/health").json() == {"status": "ok"}
     assert "no ports left" in caplog.text
+
+
+# --- what users name is shown, never run (issue 11) -------------------------------------------------
+IFRAME = '<iframe srcdoc="<script>parent.alert(1)</script>">'
+IMG = "<img src=x onerror=alert(1)>"
+JS_LINK = "[x](javascript:alert(1))"
+HOSTILE = [IFRAME, IMG, JS_LINK, "<javascript:alert(1)>", "<a href='javascript:alert(1)'>x</a>",
+           '![i](x "t")', "**bold** _it_ `code` ~~s~~ # h", "a & b &lt; c \\<", "line\nbreak\r\x00\u202eevil",
+           "| a | b |\n|---|---|\n| <b>c</b> | d |", "  <script>alert(1)</script>", "&#60;script&#62;"]
+# viser's client: react-markdown with GFM and raw HTML passed through unsanitised (rehypeRawDom)
+_MARKDOWN = MarkdownIt("commonmark", {"html": True}).enable(["table", "strikethrough"])
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029\u202a-\u202e\u2066-\u2069]")
+
+
+def assert_inert(markdown: str) -> str:
+    """The HTML a browser gets from `markdown` has no element but text formatting and no
+    attribute but the legend's colours; returns its visible text."""
+    rendered = _MARKDOWN.render(markdown)
+    tags = re.findall(r"<\s*/?\s*([a-zA-Z][\w-]*)([^>]*)>", rendered)
+    assert {name.lower() for name, _ in tags} <= {"p", "strong", "em", "br", "span"}, (markdown, rendered)
+    assert all(re.fullmatch(r'(\s+style="color:rgb\(\d+, \d+, \d+\)")?\s*/?', attrs) for _, attrs in tags), rendered
+    return html.unescape(re.sub(r"<[^>]*>", "", rendered))
+
+
+def test_markdown_escaping_shows_text_and_never_markup() -> None:
+    for value in HOSTILE:
+        shown = assert_inert(to_markdown(value))
+        # nothing lost either: the text reads as it was named (control characters as spaces)
+        assert shown.strip() == _CONTROL.sub(" ", value).strip(), (value, shown)
+        plain = to_plain(value)
+        assert not set(plain) & set("<>") and not _CONTROL.search(plain), plain
+        assert plain.replace("‹", "<").replace("›", ">") == _CONTROL.sub(" ", value)
+    # our own markdown stays markdown; what is formatted into it is escaped
+    md = Markdown("**Run #{}** · {} · {:.3f} mm").format(7, IFRAME, 0.12345)
+    assert isinstance(md, Markdown) and to_markdown(md) == md
+    assert _MARKDOWN.render(md).startswith("<p><strong>Run #7</strong>")
+    assert assert_inert(md) == f"Run #7 · {IFRAME} · 0.123 mm\n"
+    assert assert_inert(Markdown("{}").format(Markdown("*ours*"))) == "ours\n"
+    assert assert_inert(viewer_server.LEGEND).startswith("■ nominal model")   # its colour spans are ours
+
+
+def test_viewer_shows_hostile_names_as_text(viewer_client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    poses = [JS_LINK, IMG, *(f"V{i}" for i in range(10))]
+    runs = _seed_runs(viewer_client, robot_name=IFRAME, campaign_name=IMG, pose_ids=poses)
+    viewer: ViewerHandle = viewer_client.app.state.viewer
+    labels = viewer.refresh_runs()
+    view = viewer.select_run(runs["full"])
+    assert view.nominal.name == IFRAME and set(view.pose_ids) == set(poses)   # the payloads did reach the viewer
+    shown = assert_inert(viewer.gui.info.content)
+    assert f"Run #{runs['full']}" in shown and IFRAME in shown                # as text, as named
+    texts = [*viewer.gui.run.options, viewer.gui.run.value, *viewer.gui.pose.options, *labels]
+    assert not [t for t in texts if set(t) & set("<>")], texts
+    assert any("‹iframe srcdoc=" in t for t in viewer.gui.run.options)
+    # a pose chosen by the name the dropdown shows still puts both arms there
+    viewer.gui.pose.value = to_plain(IMG)
+    viewer.wait_idle()
+    np.testing.assert_allclose(viewer.joints, view.q[view.pose_ids.index(IMG)], rtol=0, atol=1e-12)
+
+    # an error message quoting user text goes through the same root
+    def broken(_session, run_id: int):
+        raise ValueError(f"run {run_id}: robot {IFRAME} has {JS_LINK}")
+
+    monkeypatch.setattr(viewer_server, "load_run_view", broken)
+    viewer.gui.run.value = next(lbl for lbl, rid in labels.items() if rid == runs["frames"])
+    viewer.wait_idle()
+    shown = assert_inert(viewer.gui.info.content)
+    assert "could not be shown" in shown and IFRAME in shown and JS_LINK in shown
+
+
+def _http(port: int, path: str = "/", **headers: str) -> tuple[int, dict[str, str], bytes]:
+    """GET `path` on 127.0.0.1:`port` with exactly these headers (`Host` too, when given)."""
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    try:
+        conn.request("GET", path, headers={k.replace("_", "-"): v for k, v in headers.items()})
+        r = conn.getresponse()
+        return r.status, {k.lower(): v for k, v in r.getheaders()}, (r.read() if r.status != 101 else b"")
+    finally:
+        conn.close()
+
+
+def _upgrade_headers() -> dict[str, str]:
+    return {"Upgrade": "websocket", "Connection": "Upgrade", "Sec_WebSocket_Version": "13",
+            "Sec_WebSocket_Key": base64.b64encode(os.urandom(16)).decode(),
+            "Sec_WebSocket_Protocol": f"viser-v{viser.__version__}"}
+
+
+def _ws(port: int, **kw):
+    """viser's websocket on 127.0.0.1:`port`, as its client opens it."""
+    return websockets.sync.client.connect(f"ws://127.0.0.1:{port}/", subprotocols=[f"viser-v{viser.__version__}"],
+                                          proxy=None, max_size=None, open_timeout=10, **kw)
+
+
+def _refused(port: int, **kw) -> int:
+    with pytest.raises(InvalidStatus) as refused:
+        _ws(port, **kw).close()
+    return refused.value.response.status_code
+
+
+def test_viewer_refuses_other_sites_and_host_names(viewer_client: TestClient) -> None:
+    port = viewer_client.app.state.viewer.port
+    # a page of another site (or a sandboxed one) may not open the viewer's websocket
+    assert _refused(port, origin="http://evil.example") == 403
+    assert _refused(port, origin=f"http://evil.example:{port}") == 403
+    assert _refused(port, origin="null") == 403
+    for origin in (f"http://127.0.0.1:{port}", f"http://localhost:{port}", None):   # its own page; a script
+        with _ws(port, origin=origin) as ws:
+            assert ws.subprotocol == f"viser-v{viser.__version__}"
+    # DNS rebinding: evil.example re-pointed at 127.0.0.1 reaches the port with its own name
+    for host in ("evil.example", f"evil.example:{port}"):
+        assert _http(port, Host=host)[0] == 403
+        assert _http(port, Host=host, **_upgrade_headers())[0] == 403
+    assert _http(port, Host=f"127.0.0.1:{port}", **_upgrade_headers())[0] == 101
+    for host in (f"127.0.0.1:{port}", "localhost", f"[::1]:{port}"):
+        status, headers, body = _http(port, Host=host)
+        assert status == 200 and b"<html" in body.lower(), host
+
+
+def test_viewer_guard_needs_the_token_off_loopback(tmp_path: Path) -> None:
+    exposed = ViewerGuard.from_settings(make_settings(tmp_path, host="0.0.0.0", api_token="s3cret"))
+    assert exposed.token == "s3cret"
+    for host in ("127.0.0.1", "localhost", "::1"):
+        assert ViewerGuard.from_settings(make_settings(tmp_path, host=host, api_token="s3cret")).token is None
+    assert ViewerGuard.from_settings(make_settings(tmp_path, host="0.0.0.0")).token is None
+    here = {"Host": "127.0.0.1:8080"}
+    cookie = exposed.cookie_value
+    assert cookie and "s3cret" not in cookie
+    assert exposed.check("/", here).status == 401
+    assert exposed.check("/?token=wrong", here).status == 401
+    assert exposed.check("/", {**here, "Authorization": "Bearer wrong"}).status == 401
+    assert exposed.check("/", {**here, "Cookie": f"{COOKIE_NAME}=s3cret"}).status == 401   # the cookie is not the token
+    assert exposed.check("/?token=s3cret", here) is None
+    assert exposed.check("/", {**here, "Authorization": "Bearer s3cret"}) is None
+    assert exposed.check("/", {**here, "Cookie": f"a=b; {COOKIE_NAME}={cookie}"}) is None
+    assert exposed.check("/?token=s3cret", {"Host": "evil.example"}).status == 403   # the token is no Host pass
+    assert exposed.check("/?token=s3cret", {}).status == 400
+
+
+def test_viewer_asks_for_the_token_over_http_and_websocket(client: TestClient, tmp_path: Path) -> None:
+    # bound to 127.0.0.1 here: the guard that a non-loopback bind with a token gets is given explicitly
+    settings = make_settings(tmp_path, viewer=True, viewer_port=0, api_token="s3cret")
+    guard = ViewerGuard(allowed_hosts=settings.resolved_allowed_hosts(), token="s3cret")
+    viewer = start_viewer(settings=settings, factory=client.app.state.session_factory, guard=guard)
+    assert viewer is not None and viewer.token_required
+    try:
+        port = viewer.port
+        status, _, body = _http(port, Host=f"127.0.0.1:{port}")
+        assert status == 401 and b"?token=" in body
+        assert _http(port, "/?token=wrong", Host=f"127.0.0.1:{port}")[0] == 401
+        status, headers, body = _http(port, "/?token=s3cret", Host=f"127.0.0.1:{port}")
+        assert status == 200 and b"<html" in body.lower()
+        cookie = headers["set-cookie"]
+        assert cookie.startswith(f"{COOKIE_NAME}=") and "s3cret" not in cookie
+        assert "HttpOnly" in cookie and "SameSite=Strict" in cookie and "Path=/" in cookie
+        pair = cookie.split(";")[0]
+        assert _http(port, Host=f"127.0.0.1:{port}", Cookie=pair)[0] == 200     # the page's next requests
+        # viser's client drops the page's query from its websocket address: the cookie carries it
+        assert _refused(port, origin=f"http://127.0.0.1:{port}") == 401
+        with _ws(port, origin=f"http://127.0.0.1:{port}", additional_headers={"Cookie": pair}):
+            pass
+        with _ws(port, additional_headers={"Authorization": "Bearer s3cret"}):
+            pass
+        assert _refused(port, origin="http://evil.example", additional_headers={"Cookie": pair}) == 403
+    finally:
+        viewer.stop()
+
+
+def test_viewer_guard_is_pinned_to_viser_and_fails_closed(client: TestClient, tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch,
+                                                       caplog: pytest.LogCaptureFixture) -> None:
+    from viser.infra import _infra
+
+    # what the guard relies on: viser's server passes its own request handler to this call
+    assert viser.__version__ == VISER_VERSION
+    source = inspect.getsource(_infra.WebsockServer._background_worker)
+    assert "websockets.asyncio.server.serve(" in source and "process_request=" in source
+    # a viser that starts its server some other way gets no viewer, not an unguarded one
+    caplog.set_level(logging.ERROR, logger="robocal.viewer")
+    monkeypatch.setattr(viewer_guard, "is_viser_handler", lambda _handler: False)
+    settings = make_settings(tmp_path, viewer=True, viewer_port=0)
+    assert start_viewer(settings=settings, factory=client.app.state.session_factory) is None
+    assert "access checks" in caplog.text
+
+
+def test_api_viewer_selection_needs_the_token(tmp_path: Path) -> None:
+    good = {"Authorization": "Bearer s3cret"}
+    app = create_app(make_settings(tmp_path, viewer=True, viewer_port=_free_port(), api_token="s3cret"))
+    with TestClient(app, base_url="http://127.0.0.1") as c:
+        runs = _seed_runs(c, headers=good)
+        viewer: ViewerHandle = c.app.state.viewer
+        r = c.post("/api/viewer", json={"run_id": runs["frames"]}, headers=good)
+        assert r.status_code == 200 and r.json()["run_id"] == runs["frames"], r.text
+        for headers in ({}, {"Authorization": "Bearer wrong"}):
+            r = c.post("/api/viewer", json={"run_id": runs["full"]}, headers=headers)
+            assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer", r.text
+        viewer.wait_idle()
+        assert viewer.run is not None and viewer.run.run_id == runs["frames"]   # every tab still shows that run
+        r = c.get("/api/viewer")                                                 # the address alone is a read
+        assert r.status_code == 200 and r.json()["run_id"] is None and r.json()["token_required"] is False
+        r = c.post("/api/viewer", json={"run_id": runs["full"]}, headers=good)
+        assert r.status_code == 200 and viewer.run.run_id == runs["full"]
+
+
+def test_serve_warns_that_the_viewer_port_is_exposed(tmp_path: Path) -> None:
+    from backend.cli import exposure_warnings
+
+    assert exposure_warnings(make_settings(tmp_path, host="127.0.0.1", viewer=True)) == []
+    open_ = " ".join(exposure_warnings(make_settings(tmp_path, host="0.0.0.0", port=8000, viewer=True,
+                                                     viewer_port=8081)))
+    assert "ROBOCAL_API_TOKEN" in open_ and "8000" in open_ and "3D viewer" in open_ and "8081" in open_
+    token = " ".join(exposure_warnings(make_settings(tmp_path, host="0.0.0.0", viewer=True, viewer_port=8081,
+                                                     api_token="t")))
+    assert "8081" in token and "?token=" in token
+    assert exposure_warnings(make_settings(tmp_path, host="0.0.0.0", viewer=False, api_token="t")) == []

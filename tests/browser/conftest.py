@@ -54,6 +54,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if here in Path(str(item.fspath)).parents:
             item.add_marker(pytest.mark.browser)
+            item.add_marker(pytest.mark.slow)
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
@@ -97,10 +98,13 @@ class Workbench:
         return self.log.read_text(errors="replace")
 
     def viewer_url(self, run_id: int | None = None) -> str:
-        """`GET /api/viewer[?run_id=]` → the viewer's address (the port may be the next free one)."""
-        params = {} if run_id is None else {"run_id": run_id}
-        r = httpx.get(f"{self.url}/api/viewer", params=params, timeout=30)
-        assert r.status_code == 200, f"GET /api/viewer {params}: {r.status_code} {r.text}"
+        """The viewer's address (the port may be the next free one), after `POST /api/viewer`
+        showed `run_id` when one is given."""
+        if run_id is None:
+            r = httpx.get(f"{self.url}/api/viewer", timeout=30)
+        else:
+            r = httpx.post(f"{self.url}/api/viewer", json={"run_id": run_id}, timeout=30)
+        assert r.status_code == 200, f"/api/viewer {run_id}: {r.status_code} {r.text}"
         return r.json()["url"]
 
     def allowed_ports(self) -> set[int]:
