@@ -1,4 +1,4 @@
-"""Engine and session factory; SQLite gets WAL, foreign keys and a busy timeout.
+"""Engine and session factory; SQLite gets WAL, foreign keys, a busy timeout and durable commits.
 
 Schema changes only through Alembic (`migrations/`), applied at start-up by
 `migrate(url)`; `Base.metadata` carries a constraint naming convention so that the
@@ -38,7 +38,9 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:  # noqa: ANN001
     cur.execute("PRAGMA journal_mode=WAL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=10000")
-    cur.execute("PRAGMA synchronous=NORMAL")
+    # FULL: in WAL mode a commit returns once the WAL is synced, so a 201/202 survives a power
+    # loss (NORMAL syncs only at checkpoints: the last commits may vanish with the power)
+    cur.execute("PRAGMA synchronous=FULL")
     cur.close()
 
 

@@ -6,11 +6,12 @@ Rows hold internal units (q rad / mm, positions mm).
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-from sqlalchemy import select
+from sqlalchemy import Text, cast, exists, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from robocal.kinematics import forward_kinematics
@@ -67,6 +68,21 @@ def writable_campaign(session: Session, campaign_id: int, action: str = "upload 
     return row
 
 
+def lock_open_campaign(session: Session, campaign_id: int) -> bool:
+    """Take the campaign's write lock as the transaction's first statement; True when the
+    campaign exists and is open (and is then locked until the commit or rollback).
+
+    SQLite: the first write of a transaction takes the database's write lock, so concurrent
+    writers wait on the busy timeout; a transaction that read first and writes later may
+    instead fail on its stale snapshot. PostgreSQL: the UPDATE locks the row. Whatever a
+    concurrent writer may have changed (pose count, seq, meta) is read after this.
+    """
+    table = CampaignRow.__table__
+    locked = session.execute(update(table).where(table.c.id == campaign_id, table.c.status == CampaignStatus.OPEN)
+                             .values(n_poses=table.c.n_poses))
+    return bool(locked.rowcount == 1)
+
+
 def check_writable(session: Session, *, campaign_id: int) -> None:
     """`writable_campaign` as a pre-check (e.g. before reading an upload's body); ends its
     read so the write that follows starts from fresh rows."""
@@ -89,16 +105,39 @@ def _deg_mask(robot: Robot) -> np.ndarray:
     return np.array([t is JointType.REVOLUTE for t in robot.joint_types])
 
 
-def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, limit: int = 100) -> MeasurementList:
-    """One page of poses in seq order; q in deg (mm for prismatic joints), positions in mm."""
+def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, limit: int = 100,
+                      after_seq: int | None = None) -> MeasurementList:
+    """One page of poses in seq order; q in deg (mm for prismatic joints), positions in mm.
+
+    Either `offset` (the page starts at the offset-th pose) or `after_seq` (the page starts
+    after the pose of that seq: the keyset cursor, `next_after_seq` of the previous page).
+    Both are one range of the (campaign_id, seq) index: offset k is `seq >= k` when the
+    campaign's seq values are 0 … n − 1 (checked in the same statement as the pose count:
+    uploads keep them so), otherwise a plain OFFSET along that index.
+    """
     campaign = _row(session, campaign_id)
+    if after_seq is not None and offset:
+        raise BadInput(f"expected either offset or after_seq, got offset={offset} and after_seq={after_seq}")
     revolute = _deg_mask(load_robot_model(session, campaign.robot_id))
-    rows = session.scalars(select(MeasurementRow).where(MeasurementRow.campaign_id == campaign_id)
-                           .order_by(MeasurementRow.seq).offset(offset).limit(limit)).all()
+    M = MeasurementRow
+    stmt = (select(M.seq, M.pose_id, M.q, M.x, M.y, M.z, M.rotation, M.weight, M.cycle, M.target)
+            .where(M.campaign_id == campaign_id).order_by(M.seq).limit(limit + 1))
+    if after_seq is not None:
+        stmt = stmt.where(M.seq > after_seq)
+    elif offset:
+        edge = lambda f: select(f(M.seq)).where(M.campaign_id == campaign_id).scalar_subquery()  # noqa: E731
+        n, low, high = session.execute(select(CampaignRow.n_poses, edge(func.min), edge(func.max))
+                                       .where(CampaignRow.id == campaign_id)).one()
+        stmt = stmt.where(M.seq >= offset) if low == 0 and high == n - 1 else stmt.offset(offset)
+    rows = session.execute(stmt).all()
+    more = len(rows) > limit
+    rows = rows[:limit]
+    q = np.array([r.q for r in rows], dtype=float).reshape(len(rows), revolute.size)
+    q_deg = np.where(revolute, np.degrees(q), q).tolist()
     items = [MeasurementRead(pose_id=r.pose_id, seq=r.seq, x_mm=r.x, y_mm=r.y, z_mm=r.z, rotation=r.rotation,
-                             q_deg=np.where(revolute, np.degrees(r.q), r.q).tolist(), weight=r.weight,
-                             cycle=r.cycle, target=r.target) for r in rows]
-    return MeasurementList(items=items, count=campaign.n_poses)
+                             q_deg=q_deg[k], weight=r.weight, cycle=r.cycle, target=r.target)
+             for k, r in enumerate(rows)]
+    return MeasurementList(items=items, count=campaign.n_poses, next_after_seq=rows[-1].seq if more else None)
 
 
 def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
@@ -134,6 +173,31 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
                           target=whole(target), meta=meta)
 
 
+def _json_values(texts: tuple[str | None, ...]) -> list[Any]:
+    """JSON column values read as text, decoded in one pass (SQL NULL and JSON null: None)."""
+    return json.loads("[" + ",".join(t or "null" for t in texts) + "]")
+
+
+def _cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSet:
+    """What ISO 9283 uses of the campaign's poses (seq order): joints, positions, rotations,
+    weights, cycle and target; the JSON columns come as text and are decoded at once, not
+    row by row. Raises BadInput when the campaign has no poses."""
+    M = MeasurementRow
+    rows = session.execute(select(cast(M.q, Text), M.x, M.y, M.z, cast(M.rotation, Text), M.weight, M.cycle,
+                                  M.target).where(M.campaign_id == campaign.id).order_by(M.seq)).all()
+    if not rows:
+        raise BadInput(f"campaign {campaign.id} ({campaign.name!r}) has no measurements yet")
+    q, x, y, z, rotation, weight, cycle, target = zip(*rows)
+    n = len(rows)
+    rot = _json_values(rotation)
+    whole = lambda col: None if any(v is None for v in col) else np.array(col, dtype=int)  # noqa: E731
+    return MeasurementSet(
+        q=np.array(_json_values(q), dtype=float), position=np.column_stack([x, y, z]).astype(float),
+        rotation=None if any(r is None for r in rot) else np.array(rot, dtype=float).reshape(n, 3, 3),
+        weights=None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight]),
+        cycle=whole(cycle), target=whole(target), meta={"campaign_id": campaign.id})
+
+
 def iso9283_report(session: Session, *, campaign_id: int, frame_run_id: int | None = None) -> dict[str, Any]:
     """ISO 9283 pose accuracy AP and repeatability RP per commanded point (mm; rad for the
     orientation terms), from a campaign with `cycle` and `target` columns.
@@ -150,10 +214,15 @@ def iso9283_report(session: Session, *, campaign_id: int, frame_run_id: int | No
         another robot or without a result).
     """
     campaign = _row(session, campaign_id)
-    data = load_measurements(session, campaign_id)
-    if data.cycle is None or data.target is None:
-        raise BadInput(f"campaign {campaign_id} has no cycle data: ISO 9283 needs 'cycle' and 'target' "
-                       f"columns on every pose")
+    M = MeasurementRow
+    no_cycle = BadInput(f"campaign {campaign_id} has no cycle data: ISO 9283 needs 'cycle' and 'target' "
+                        f"columns on every pose")
+    # one lookup along the campaign's rows (the first pose without them answers), no row loaded
+    if session.scalar(select(exists().where(M.campaign_id == campaign_id, or_(M.cycle.is_(None), M.target.is_(None))))):
+        raise no_cycle
+    data = _cycle_measurements(session, campaign)
+    if data.cycle is None or data.target is None:  # an upload without them arrived meanwhile
+        raise no_cycle
     robot = load_robot_model(session, campaign.robot_id)
     if frame_run_id is not None:
         from .runs import calibrated_model, finished_run

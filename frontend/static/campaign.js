@@ -112,7 +112,7 @@
 
   /** The latest succeeded run whose validation poses are poses of this campaign (for colouring). */
   function runWithOwnPoses() {
-    return relatedRuns().filter((r) => r.status === "succeeded" && r.result &&
+    return relatedRuns().filter((r) => r.status === "succeeded" && r.summary &&
       (r.validation_campaign_id === campaignId || (r.validation_campaign_id === null && r.campaign_id === campaignId))).pop();
   }
 
@@ -124,7 +124,7 @@
 
   function renderBefore() {
     const related = relatedRuns();
-    const done = related.filter((r) => r.status === "succeeded" && r.result);
+    const done = related.filter((r) => r.status === "succeeded" && r.summary && r.summary.validation);
     const box = byId("before-box");
     if (!done.length) {
       RC.empty(box, related.length
@@ -132,7 +132,7 @@
         : "Not available: no run uses this campaign yet. The nominal model's error is computed by a run, on its validation poses (held out from identification) — start one with the form below.");
     } else {
       const run = runWithOwnPoses() || done[done.length - 1];
-      const v = run.result.validation;
+      const v = run.summary.validation;
       const own = run.validation_campaign_id === campaignId || (run.validation_campaign_id === null && run.campaign_id === campaignId);
       fill(box,
         h("p", { class: "hint" }, `From `, link(`/runs/${run.id}`, RC.runLabel(run)), `: ${v.n_poses} validation poses of ${RC.validationText(run)}`,
@@ -155,19 +155,20 @@
       { label: "run", render: (r) => link(`/runs/${r.id}`, RC.runLabel(r)) },
       { label: "role", render: (r) => (r.campaign_id === campaignId ? "identification" : "validation") },
       { label: "status", render: (r) => badge(r.status) },
-      { label: "after RMS (mm)", num: true, render: (r) => (r.result ? num(r.result.validation.after.rms, 3) : "—") },
+      { label: "after RMS (mm)", num: true, render: (r) => (r.summary && r.summary.validation ? num(r.summary.validation.after.rms, 3) : "—") },
     ], related.slice().reverse(), { id: "campaign-runs-table", empty: "No run yet." }),
     groups.map((g) => h("p", {}, h("a", { href: RC.compareHref(g.runs.map((r) => r.id)), class: "compare-link" }, `Compare ${g.runs.map(RC.runLabel).join(", ")} on ${g.text} →`))));
   }
 
   async function allPoints() {
     const out = [];
-    let count = Infinity;
-    while (out.length < Math.min(count, SCATTER_MAX)) {
-      const page = await api(`/api/campaigns/${campaignId}/measurements?offset=${out.length}&limit=1000`);
+    let count = 0;
+    let after = -1;   // keyset cursor: each page starts after the last seq of the previous one
+    while (after !== null && out.length < SCATTER_MAX) {
+      const page = await api(`/api/campaigns/${campaignId}/measurements?after_seq=${after}&limit=1000`);
       count = page.count;
-      if (!page.items.length) break;
       out.push(...page.items);
+      after = page.next_after_seq;
     }
     return { points: out, count };
   }
@@ -181,7 +182,9 @@
     const run = runWithOwnPoses();
     const err = new Map();
     if (run) {
-      const v = run.result.validation;
+      // the per-pose errors are in the run's result: the run list carries summaries only
+      let v;
+      try { v = (await api(`/api/runs/${run.id}`)).result.validation; } catch (e) { RC.showError(el, e, `GET run #${run.id}`); return; }
       v.pose_ids.forEach((id, i) => { const e = v.errors_before_mm[i]; err.set(id, Math.hypot(e[0], e[1], e[2])); });
     }
     const withErr = points.filter((p) => err.has(p.pose_id));

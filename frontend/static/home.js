@@ -45,7 +45,7 @@
   function renderRuns(runs) {
     const recent = runs.slice().reverse().slice(0, RECENT);
     const stat = (r, part, key) => {
-      const v = r.result && r.result.validation && r.result.validation[part];
+      const v = r.summary && r.summary.validation && r.summary.validation[part];
       return v ? num(v[key], 3) : "—";
     };
     fill("runs-list", table([
@@ -62,7 +62,7 @@
       { label: "after RMS", num: true, render: (r) => stat(r, "after", "rms") },
       { label: "after max", num: true, render: (r) => stat(r, "after", "max") },
       { label: "mean reduction", num: true, title: "1 − after mean / before mean", render: (r) => {
-        const v = r.result && r.result.validation;
+        const v = r.summary && r.summary.validation;
         return v && v.before.mean > 0 ? RC.pct(100 * (1 - v.after.mean / v.before.mean)) : "—";
       } },
       { label: "finished", render: (r) => (r.finished_at ? date(r.finished_at) : h("span", { class: "muted" }, "created ", date(r.created_at))) },

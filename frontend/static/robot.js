@@ -27,7 +27,7 @@
   /** Per-run columns: identified value and Δ ± σ at the resolution of σ. */
   function paramTable(robot, runs) {
     const comp = new Set(robot.compensable);
-    const byRun = runs.map((r) => new Map(r.result.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
+    const byRun = runs.map((r) => new Map(r.summary.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
     const top = h("tr", {}, h("th", { colspan: "4" }, ""), runs.map((r) =>
       h("th", { colspan: "2", class: "runhead", title: RC.SCHEME_TITLE[r.scheme] || "" }, link(`/runs/${r.id}`, RC.runLabel(r)), h("span", { class: "muted" }, ` · campaign #${r.campaign_id}`))));
     const sub = h("tr", {}, h("th", {}, "parameter"), h("th", {}, "unit"), h("th", { class: "num" }, "nominal"),
@@ -53,7 +53,7 @@
     return () => {
       const header = ["parameter", "unit", "nominal", "compensable"];
       runs.forEach((r) => header.push(`run${r.id}_identified`, `run${r.id}_delta`, `run${r.id}_sigma`, `run${r.id}_status`));
-      const maps = runs.map((r) => new Map(r.result.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
+      const maps = runs.map((r) => new Map(r.summary.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
       const comp = new Set(robot.compensable);
       const rows = robot.parameters.map((p) => {
         const row = [p.name, p.unit, p.value, comp.has(p.name) ? 1 : 0];
@@ -65,7 +65,7 @@
   }
 
   function renderParams(robot, runs) {
-    const done = runs.filter((r) => r.status === "succeeded" && r.result).reverse();
+    const done = runs.filter((r) => r.status === "succeeded" && r.summary && r.summary.parameters).reverse();
     const shown = done.slice(0, MAX_RUNS).reverse();
     const note = byId("params-runs-note");
     if (!done.length) {
@@ -119,7 +119,7 @@
       RC.table([
         { label: "run", render: (r) => link(`/runs/${r.id}`, RC.runLabel(r)) },
         { label: "status", render: (r) => badge(r.status) },
-        { label: "after RMS (mm)", num: true, render: (r) => (r.result ? num(r.result.validation.after.rms, 3) : "—") },
+        { label: "after RMS (mm)", num: true, render: (r) => (r.summary && r.summary.validation ? num(r.summary.validation.after.rms, 3) : "—") },
       ], runs.slice().reverse(), { empty: "No run yet." }));
   }
 
@@ -134,7 +134,7 @@
       return;
     }
     document.title = `${robot.name} v${robot.version} · robocal`;
-    const [all, runs, campaigns] = await Promise.allSettled([api("/api/robots"), api(`/api/runs?robot_id=${robotId}`), api(`/api/campaigns?robot_id=${robotId}`)]);
+    const [all, runs, campaigns] = await Promise.allSettled([api("/api/robots"), api(`/api/runs?robot_id=${robotId}&include_parameters=true`), api(`/api/campaigns?robot_id=${robotId}`)]);
     const versions = all.status === "fulfilled" ? all.value.items.filter((r) => r.lineage_id === robot.lineage_id) : [robot];
     head(robot, versions);
     const runItems = runs.status === "fulfilled" ? runs.value.items : [];

@@ -1,7 +1,8 @@
 """The schema comes only from Alembic: `upgrade head` on an empty SQLite file must give exactly
 the ORM models' schema, and every connection `make_engine` hands out carries the pragmas the
 service relies on (WAL for concurrent readers during a solve, enforced foreign keys, a busy
-timeout instead of 'database is locked')."""
+timeout instead of 'database is locked', synchronous=FULL so that a commit is on disk when the
+answer leaves)."""
 
 from __future__ import annotations
 
@@ -94,7 +95,7 @@ def test_downgrade_to_base_and_upgrade_again(tmp_path: Path) -> None:
         engine.dispose()
 
 
-def test_every_connection_has_wal_foreign_keys_and_busy_timeout(tmp_path: Path) -> None:
+def test_every_connection_has_wal_foreign_keys_busy_timeout_and_full_sync(tmp_path: Path) -> None:
     url = _url(tmp_path)
     migrate(url)
     engine = make_engine(url)
@@ -104,6 +105,8 @@ def test_every_connection_has_wal_foreign_keys_and_busy_timeout(tmp_path: Path) 
                 assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
                 assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
                 assert conn.execute(text("PRAGMA busy_timeout")).scalar() == 10000
+                # 2 = FULL: with WAL, the log is synced at every commit (NORMAL = 1 is not)
+                assert conn.execute(text("PRAGMA synchronous")).scalar() == 2
     finally:
         engine.dispose()
     # WAL is a property of the file: a plain sqlite3 connection sees it too

@@ -418,7 +418,7 @@ def test_pages_show_the_seeded_demo(page, page_errors, demo_workbench: Workbench
     assert sorted(run_rows) == sorted(f"#{r['id']}" for r in runs)
     for r in runs:
         row = run_rows[f"#{r['id']}"]
-        v = r["result"]["validation"]
+        v = r["summary"]["validation"]   # the listing carries summaries (GET /api/runs/{id}: the result)
         assert row[1] == label[r["scheme"]] and row[2] == "succeeded", row
         assert row[6:10] == [js_fixed(v["before"]["mean"], 3), js_fixed(v["after"]["mean"], 3),
                              js_fixed(v["after"]["rms"], 3), js_fixed(v["after"]["max"], 3)], row
