@@ -8,6 +8,7 @@ pool (solver processes) unless `settings.workers == 0`.
 from __future__ import annotations
 
 import asyncio
+import logging
 from contextlib import asynccontextmanager
 from typing import AsyncIterator
 
@@ -15,15 +16,22 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from frontend import STATIC_DIR
 
+from .api.openapi import truthful_openapi
 from .api.routes import camera, campaigns, exports, health, jobs, pages, robots, runs, viewer
+from .api.routing import method_not_allowed
+from .api.security import RequestGuard
 from .core.config import Settings
 from .core.db import make_engine, make_session_factory, migrate
 from .errors import BadInput, Conflict, NotFound, TooLarge
 from .worker.pool import WorkerPool
 
+
+log = logging.getLogger("robocal.api")
 
 ERROR_STATUS: dict[type[Exception], int] = {NotFound: 404, Conflict: 409, TooLarge: 413, BadInput: 422}
 
@@ -33,6 +41,15 @@ def _error_handler(code: int):
         return JSONResponse(status_code=code, content={"detail": str(exc)})
 
     return handle
+
+
+async def _database_unavailable(_: Request, exc: Exception) -> JSONResponse:
+    """A database that stays locked past the busy timeout (or is gone) is the service being
+    unavailable, not a server bug: 503 with Retry-After, and the transaction was rolled back."""
+    log.warning("database unavailable: %s", exc)
+    reason = "busy (another write held it past the busy timeout)" if "locked" in str(exc) else "unavailable"
+    return JSONResponse(status_code=503, headers={"Retry-After": "2"},
+                        content={"detail": f"the database is {reason}: nothing of this request was stored; retry"})
 
 
 async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -98,8 +115,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for exc_type, code in ERROR_STATUS.items():
         app.add_exception_handler(exc_type, _error_handler(code))
     app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(OperationalError, _database_unavailable)
 
-    for module in (health, robots, campaigns, camera, runs, jobs, exports, viewer, pages):
-        app.include_router(module.router)
+    routers = [m.router for m in (health, robots, campaigns, camera, runs, jobs, exports, viewer, pages)]
+    for router in routers:
+        app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.add_exception_handler(StarletteHTTPException, method_not_allowed(routers))
+    app.add_middleware(RequestGuard, settings=settings)
+    app.openapi = truthful_openapi(app, routers)  # type: ignore[method-assign]
     return app

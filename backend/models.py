@@ -113,6 +113,7 @@ class JobRow(Base):
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     worker_id: Mapped[str | None] = mapped_column(String(100))
     lease: Mapped[str | None] = mapped_column(String(32))  # token of the current attempt
+    solver_pid: Mapped[int | None] = mapped_column(Integer)  # its solver process (on worker_id's host)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
@@ -132,6 +133,9 @@ class RunRow(Base):
     options: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    # written with the result: its figures without per-pose arrays (schemas.runs.ResultSummary),
+    # what a listing reads instead of the result
+    summary: Mapped[dict[str, Any] | None] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
 

@@ -33,7 +33,9 @@ def require_token(settings: SettingsDep, authorization: Annotated[str | None, He
         return
     expected = settings.api_token.get_secret_value()
     scheme, _, given = (authorization or "").partition(" ")
-    if scheme.lower() != "bearer" or not secrets.compare_digest(given.strip(), expected):
+    # compare bytes: compare_digest refuses str with non-ASCII characters (a header is latin-1)
+    if scheme.lower() != "bearer" or not secrets.compare_digest(given.strip().encode("utf-8", "surrogateescape"),
+                                                                 expected.encode("utf-8")):
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "this workbench needs 'Authorization: Bearer <token>' for writes",
                             headers={"WWW-Authenticate": "Bearer"})
 

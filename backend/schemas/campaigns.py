@@ -6,16 +6,17 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Json, field_validator
 
+from .common import REQUEST_CONFIG, RowId
 from .jobs import JobRead, UtcDatetime
 
 InstrumentName = Literal["laser_tracker", "camera", "simulated"]
 
 
 class CampaignCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     name: str = Field(min_length=1, max_length=200)
-    robot_id: int
+    robot_id: RowId
     instrument: InstrumentName
     frame_notes: str = Field(default="", max_length=10_000, description="how the instrument frame was set up")
 
@@ -86,12 +87,17 @@ class MeasurementRead(BaseModel):
 
 
 class MeasurementList(BaseModel):
+    """One page of poses in upload (seq) order."""
+
     items: list[MeasurementRead]
     count: int = Field(description="poses in the campaign (not only on this page)")
+    next_after_seq: int | None = Field(
+        description="keyset cursor: pass it as `after_seq` for the next page (the seq of this page's last pose); "
+                    "null when this page ends the campaign")
 
 
 class SimulatedInstrument(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     kind: Literal["tracker", "pose"] = Field(default="tracker", description="positions only, or full poses")
     noise: Literal["gaussian", "uniform"] = Field(
@@ -103,16 +109,16 @@ class SimulatedInstrument(BaseModel):
 class SimulatedErrors(BaseModel):
     """Standard deviations of the Gaussian parameter errors of the virtual true robot."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     length_mm: float = Field(default=0.5, ge=0.0, le=100.0)
     angle_deg: float = Field(default=0.03, ge=0.0, le=10.0)
 
 
 class SimulateCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
-    robot_id: int
+    robot_id: RowId
     name: str = Field(min_length=1, max_length=180)
     n_poses: int = Field(default=50, ge=1, le=100_000)
     seed: int = Field(default=0, ge=0, le=2**63 - 1)

@@ -6,17 +6,18 @@ Edge units: robot files declare theirs; tool overrides are mm and deg; responses
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, model_validator
 
+from .common import REQUEST_CONFIG
 from .jobs import UtcDatetime
 
 
 class FrameMmDeg(BaseModel):
     """A 6-parameter frame Trans(x, y, z)·Rx·Ry·Rz: x, y, z in mm, rx, ry, rz in deg."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     x: float = 0.0
     y: float = 0.0
@@ -30,16 +31,17 @@ class DhJoint(BaseModel):
     """One joint of a DH table: type and limits in the table's units (angle unit for
     revolute joints, length unit for prismatic ones)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     type: Literal["revolute", "prismatic"] = "revolute"
-    limits: tuple[float, float]
+    # a JSON array is a tuple only in lax mode (bodies arrive as Python lists); its items stay strict
+    limits: Annotated[tuple[StrictFloat, StrictFloat], Field(strict=False, description="[lower, upper]")]
 
 
 class DhTable(BaseModel):
     """A plain DH/MDH table, as pasted from a paper or data sheet."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     convention: Literal["dh", "mdh"] = "dh"
     units: dict[str, str] = Field(default_factory=lambda: {"length": "mm", "angle": "deg"},
@@ -58,7 +60,7 @@ class DhTable(BaseModel):
 class RobotCreate(BaseModel):
     """Exactly one of `builtin`, `robot_file`, `dh_table`."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     builtin: str | None = Field(default=None, description="a name from GET /api/robots/builtin")
     name: str | None = Field(default=None, min_length=1, max_length=200, description="display name (built-in only)")
@@ -77,7 +79,7 @@ class RobotCreate(BaseModel):
 
 
 class RobotUpdate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = REQUEST_CONFIG
 
     robot_file: dict[str, Any] = Field(description="the new robocal robot file (declares its units)")
 

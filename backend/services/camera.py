@@ -5,11 +5,12 @@ job that measures the camera's pose in the board frame in every image (robocal's
 Upload (`start_import`, in the request): the route streams the file parts into a staging
 directory `<data_dir>/jobs/.incoming-<random>/` under fixed names (never a client's path);
 here the parts are checked — joint table parsed against the robot, JSON parts validated,
-zips extracted only through robocal's `safe_extract` (unsafe member names refuse the whole
-upload) — then, in one transaction, the `camera_import` job is queued, the staging directory
-becomes the job's scratch directory `<data_dir>/jobs/<job id>/`, and the campaign records
-the import. A refusal raises before anything is stored (the caller removes the staging
-directory).
+zips extracted only through robocal's `extract_zip` (unsafe names, encrypted or corrupt
+members, bombs and over-large images refuse the whole upload, naming the member; folders and
+files that are not images are skipped, with the reasons in the job's payload) — then, in
+one transaction, the `camera_import` job is queued, the staging directory becomes the job's
+scratch directory `<data_dir>/jobs/<job id>/`, and the campaign records the import. A
+refusal raises before anything is stored (the caller removes the staging directory).
 
 Job (`execute_import`, in a solver process): calibrate the intrinsics first when calibration
 views were uploaded (per-view status and reprojection error), import the campaign with
@@ -22,7 +23,6 @@ scratch directory is removed at the end, whatever happened.
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 import shutil
@@ -36,9 +36,10 @@ from pydantic import TypeAdapter, ValidationError
 from sqlalchemy import delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
-from robocal.io.csvtable import DELIMITERS
+from robocal.io.archive import ExtractedZip, ZipLimits, extract_zip
+from robocal.io.csvtable import read_header_fields
 from robocal.measure.camera import (Board, CameraIntrinsics, DetectionStatus, calibrate_intrinsics, import_campaign,
-                                    read_image, read_joint_table, safe_extract)
+                                    read_image, read_joint_table)
 from robocal.measure.camera.campaign import IMAGE_SUFFIXES
 from robocal.residuals import check_campaign
 
@@ -49,7 +50,7 @@ from ..models import CampaignRow, CampaignStatus, Instrument, JobRow, JobStatus,
 from ..schemas.camera import BoardIn, CameraRead, ImageList, ImageRead, ImageUploadOptions, IntrinsicsIn
 from ..worker import queue
 from ..worker.tasks import JobContext
-from .campaigns import writable_campaign
+from .campaigns import lock_open_campaign, writable_campaign
 from .robots import load_robot_model
 from .uploads import POSE_ID_MAX, _NamedText
 
@@ -61,7 +62,8 @@ JSON_PARTS = ("intrinsics", "board")
 FIELD_PARTS = tuple(ImageUploadOptions.model_fields) + JSON_PARTS
 #: extracted folders inside the scratch directory
 IMAGES_DIR, CALIBRATION_DIR = "images", "calibration"
-#: a zip may unpack to at most this many times the upload limit (zip bombs)
+#: a zip may unpack to at most this many times the upload limit (zip bombs; the other zip
+#: limits — members, ratio per member, names, image pixels — are robocal's `ZipLimits`)
 UNZIP_RATIO = 8
 JSON_PART_MAX = 64 * 1024
 MIN_CALIBRATION_VIEWS = 3
@@ -165,19 +167,23 @@ def _intrinsics(text: str) -> CameraIntrinsics:
         raise BadInput(f"intrinsics: {exc}") from None
 
 
-def _extract(upload: ImageUpload, part: str, folder: str, settings: Settings) -> list[Path]:
-    """Unpack a zip part into the staging directory with robocal's `safe_extract`; the zip
-    itself is removed afterwards. BadInput for anything that is not a safe zip."""
+def _extract(upload: ImageUpload, part: str, folder: str, settings: Settings) -> ExtractedZip:
+    """Unpack the images of a zip part into the staging directory with robocal's `extract_zip`
+    (other members skipped, with a reason); the zip itself is removed afterwards. BadInput,
+    naming the member, for anything that is not a safe zip of images."""
     archive = upload.staging / FILE_PARTS[part]
     shown = upload.files[part]
+    limits = ZipLimits(max_total_bytes=UNZIP_RATIO * settings.upload_limit_bytes)
     try:
-        out = safe_extract(archive, upload.staging / folder,
-                           max_unzipped_bytes=UNZIP_RATIO * settings.upload_limit_bytes)
+        out = extract_zip(archive, upload.staging / folder, limits=limits, image_suffixes=IMAGE_SUFFIXES,
+                          others=False, label=f"the zip {shown!r}")
     except ValueError as exc:
-        raise BadInput(f"{part}: {str(exc).replace(str(archive), shown)}") from None
+        raise BadInput(f"{part}: {exc}") from None
     archive.unlink()
-    if not out:
-        raise BadInput(f"{part}: the zip {shown!r} holds no files; expected image files")
+    if not out.files:
+        skipped = "; ".join(f"{name!r}: {why}" for name, why in out.skipped[:3])
+        raise BadInput(f"{part}: the zip {shown!r} holds no image files ({', '.join(IMAGE_SUFFIXES)})"
+                       + (f"; skipped {skipped}" if skipped else ""))
     return out
 
 
@@ -191,7 +197,7 @@ def _joint_table(upload: ImageUpload, n_joints: int, joint_unit: str | None) -> 
         text = _NamedText(raw, encoding="utf-8-sig", newline="")
         text._display = shown  # type: ignore[attr-defined]
         try:
-            first = next((line for line in text if line.strip()), "")
+            _, header = read_header_fields(text)   # bounded like every CSV line
             text.seek(0)
             names, _ = read_joint_table(text, joint_unit=joint_unit, n_joints=n_joints)
         except UnicodeDecodeError as exc:
@@ -200,8 +206,7 @@ def _joint_table(upload: ImageUpload, n_joints: int, joint_unit: str | None) -> 
             raise BadInput(f"joints: {exc}") from None
         finally:
             text.detach()
-    header = next(csv.reader([first], delimiter=max(DELIMITERS, key=first.count)), [])
-    suffixes = {m.group(1).lower() for m in (_SUFFIXED.match(h.strip()) for h in header) if m}
+    suffixes = {m.group(1).lower() for m in (_SUFFIXED.match(h) for h in header) if m}
     if joint_unit is not None and suffixes - {joint_unit}:
         raise BadInput(f"joints: {shown}: the joint columns declare {sorted(suffixes)} in their names but "
                        f"joint_unit is {joint_unit!r}; give one of the two, or make them agree")
@@ -235,10 +240,11 @@ def _prepare(upload: ImageUpload, *, n_joints: int, settings: Settings) -> dict[
     if intrinsics_text is not None and calibrate:
         raise BadInput("intrinsics and calibration_images: got both; expected one of them")
     intrinsics = None if intrinsics_text is None else _intrinsics(intrinsics_text).as_dict()
-    _extract(upload, "images", IMAGES_DIR, settings)
+    skipped = {"images": _extract(upload, "images", IMAGES_DIR, settings).skipped}
     if calibrate:
-        views = [p for p in _extract(upload, "calibration_images", CALIBRATION_DIR, settings)
-                 if p.suffix.lower() in IMAGE_SUFFIXES]
+        unpacked = _extract(upload, "calibration_images", CALIBRATION_DIR, settings)
+        skipped["calibration_images"] = unpacked.skipped
+        views = [p for p in unpacked.files if p.suffix.lower() in IMAGE_SUFFIXES]
         if len(views) < MIN_CALIBRATION_VIEWS:
             raise BadInput(f"calibration_images: {len(views)} image file(s) in "
                            f"{upload.files['calibration_images']!r}; expected at least {MIN_CALIBRATION_VIEWS} "
@@ -247,7 +253,7 @@ def _prepare(upload: ImageUpload, *, n_joints: int, settings: Settings) -> dict[
             "distortion_model": options.distortion_model, "joint_unit": options.joint_unit,
             "max_rms_px": options.max_rms_px, "n_listed": len(names),
             "units": {"length": "mm", "rotation": "matrix", "joint": joint_unit},
-            "sources": dict(upload.files)}
+            "sources": dict(upload.files), "skipped": {k: [list(s) for s in v] for k, v in skipped.items()}}
 
 
 # --- upload ---------------------------------------------------------------------------------
@@ -459,11 +465,11 @@ def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any
     with the report, in one transaction; only while this job runs and is the campaign's
     latest import, and the campaign is open."""
     M, table = MeasurementRow, CampaignRow.__table__
-    running = select(JobRow.id).where(JobRow.id == ctx.job_id, JobRow.status == JobStatus.RUNNING).exists()
+    running = ctx.owns_job()  # this attempt still owns the job (running, under its lease)
     with ctx.session_factory() as session:
         try:
-            campaign = session.scalars(select(CampaignRow).where(CampaignRow.id == campaign_id)
-                                       .with_for_update()).one_or_none()
+            lock_open_campaign(session, campaign_id)   # first: a concurrent upload waits (else: refused below)
+            campaign = session.scalars(select(CampaignRow).where(CampaignRow.id == campaign_id)).one_or_none()
             if campaign is None:
                 raise NotFound(f"campaign {campaign_id} does not exist")
             _check_current(campaign, ctx.job_id)
@@ -500,8 +506,8 @@ def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any
                 .values(n_poses=select(func.count()).where(M.campaign_id == campaign_id).scalar_subquery(),
                         has_orientation=True, units=dict(units), meta=meta))
             if done.rowcount != 1:
-                raise Conflict(f"job {ctx.job_id} is no longer running (recovered or cancelled) or campaign "
-                               f"{campaign_id} was closed: nothing was stored")
+                raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or "
+                               f"cancelled) or campaign {campaign_id} was closed: nothing was stored")
             session.commit()
         except BaseException:
             session.rollback()

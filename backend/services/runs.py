@@ -12,7 +12,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 from sqlalchemy import func, select, update
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, defer, selectinload
 
 from robocal.compensate import controller_table, d10
 from robocal.geometry import wrap_angle
@@ -26,13 +26,15 @@ from ..core.config import Settings
 from ..core.db import utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, JobRow, JobStatus, MeasurementRow, RobotRow, RunRow
-from ..schemas.runs import ComparedRun, RunComparison, RunCreate, SplitSpec
+from ..schemas.common import MAX_ID
+from ..schemas.runs import ComparedRun, ResultSummary, RunComparison, RunCreate, SplitSpec
 from ..worker import queue
 from ..worker.tasks import JobContext
 from .campaigns import load_measurements
 from .robots import load_robot_model, lock_robot
 
 HISTOGRAM_BINS = 20
+MAX_COMPARED = 20  # runs on one comparison page
 Callback = Callable[[float, str], bool]
 
 
@@ -140,16 +142,18 @@ def execute_run(ctx: JobContext) -> None:
     ident, valid = (data, valid) if valid is not None else data.split(*split)
     result = build_result(nominal, ident, valid, scheme, options, ctx.should_continue)
     ctx.progress(0.99, "storing the result")
-    # keyed by run and job, and only while the queue holds the job running: a re-run overwrites
-    # the same row; an execution whose job was recovered or cancelled meanwhile stores nothing
-    running = select(JobRow.id).where(JobRow.id == ctx.job_id, JobRow.status == JobStatus.RUNNING).exists()
+    # keyed by run and job, and only while this attempt owns the job (running, under its lease):
+    # a re-run overwrites the same row; an attempt whose job was recovered, re-claimed or
+    # cancelled meanwhile stores nothing
     with ctx.session_factory() as session:
-        stored = session.execute(update(RunRow).where(RunRow.id == run_id, RunRow.job_id == ctx.job_id, running)
-                                 .values(result=result, finished_at=utcnow())).rowcount
+        stored = session.execute(update(RunRow).where(RunRow.id == run_id, RunRow.job_id == ctx.job_id,
+                                                      ctx.owns_job())
+                                 .values(result=result, summary=ResultSummary.of_result(result).model_dump(),
+                                         finished_at=utcnow())).rowcount
         session.commit()
     if not stored:
-        raise Conflict(f"job {ctx.job_id} is no longer running (recovered or cancelled): result of run {run_id} "
-                       f"not stored")
+        raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or cancelled): "
+                       f"result of run {run_id} not stored")
 
 
 def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
@@ -234,7 +238,9 @@ def _strict_json(value: Any) -> Any:
 
 # --- read -----------------------------------------------------------------------------------
 def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int | None = None) -> list[RunRow]:
-    stmt = select(RunRow).options(selectinload(RunRow.job)).order_by(RunRow.id)
+    """Runs, oldest first, with their jobs. The result column is not read (its size grows with
+    the validation poses): a listing shows `RunRow.summary`; `run.result` loads on access."""
+    stmt = select(RunRow).options(selectinload(RunRow.job), defer(RunRow.result)).order_by(RunRow.id)
     if robot_id is not None:
         stmt = stmt.where(RunRow.robot_id == robot_id)
     if campaign_id is not None:
@@ -268,7 +274,13 @@ def parse_ids(ids: str | Sequence[int]) -> list[int]:
         raise BadInput(f"ids: expected comma-separated run ids such as 1,2,3, got {ids!r}") from None
     if not out:
         raise BadInput("ids: expected at least one run id, got none")
-    return list(dict.fromkeys(out))
+    wrong = [i for i in out if not 1 <= i <= MAX_ID]
+    if wrong:
+        raise BadInput(f"ids: run ids are 1 … {MAX_ID}, got {wrong[0]}")
+    out = list(dict.fromkeys(out))
+    if len(out) > MAX_COMPARED:
+        raise BadInput(f"ids: at most {MAX_COMPARED} runs side by side, got {len(out)}")
+    return out
 
 
 def compare_runs(session: Session, *, ids: str | Sequence[int]) -> RunComparison:

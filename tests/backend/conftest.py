@@ -14,8 +14,9 @@ from backend.main import create_app
 
 
 def make_settings(tmp_path: Path, **overrides) -> Settings:
+    # TestClient reaches the app as http://testserver: that is its Host name here
     base = dict(data_dir=tmp_path / "data", workers=0, seed_demo=False, heartbeat_seconds=0.2,
-                stale_after_seconds=2.0, viewer=False)
+                stale_after_seconds=2.0, viewer=False, allowed_hosts=["testserver"])
     base.update(overrides)
     return Settings(**base)
 

@@ -220,13 +220,13 @@ def run_here(client, job_id: int) -> list[tuple[float, str]]:
     assert claimed is not None and claimed.id == job_id
     reports: list[tuple[float, str]] = []
     ctx = JobContext(job_id=job_id, kind=claimed.kind, payload=claimed.payload, session_factory=factory,
-                     report=lambda f, m: reports.append((f, m)) and False)
+                     report=lambda f, m: reports.append((f, m)) and False, lease=claimed.lease)
     try:
         execute_import(ctx)
     except Exception as exc:
-        queue.finish(factory, job_id, JobStatus.FAILED, message="failed", error=str(exc))
+        queue.finish(factory, job_id, JobStatus.FAILED, lease=claimed.lease, message="failed", error=str(exc))
         raise
-    queue.finish(factory, job_id, JobStatus.SUCCEEDED, message="done")
+    queue.finish(factory, job_id, JobStatus.SUCCEEDED, lease=claimed.lease, message="done")
     return reports
 
 

@@ -464,6 +464,7 @@ def test_simulate_fills_and_closes_the_campaigns(worker_client):
 
 def test_simulation_job_body_is_idempotent(client):
     from backend.services.simulate import execute_simulation
+    from backend.worker import queue
     from backend.worker.tasks import JobContext
 
     rid = client.post("/api/robots", json={"builtin": "ur5"}).json()["id"]
@@ -472,10 +473,11 @@ def test_simulation_job_body_is_idempotent(client):
         "instrument": {"kind": "pose", "noise": "uniform", "position_sigma_mm": 0.1, "rotation_sigma_deg": 0.05},
     }).json()
     assert started["validation_campaign"] is None and started["campaign"]["has_orientation"] is True
-    with client.app.state.session_factory() as s:
-        job = s.get(JobRow, started["job"]["id"])
-        ctx = JobContext(job_id=job.id, kind=job.kind, payload=dict(job.payload),
-                         session_factory=client.app.state.session_factory, report=lambda fraction, message: False)
+    factory = client.app.state.session_factory
+    job = queue.claim(factory, "test")   # a job body runs only after a claim, as in a worker
+    assert job is not None and job.id == started["job"]["id"]
+    ctx = JobContext(job_id=job.id, kind=job.kind, payload=dict(job.payload), session_factory=factory,
+                     report=lambda fraction, message: False, lease=job.lease)
     execute_simulation(ctx)
     first = stored(client, started["campaign"]["id"])
     execute_simulation(ctx)  # a re-run after a lost worker stores the same poses once
@@ -489,7 +491,7 @@ def test_simulation_job_body_is_idempotent(client):
     other = dict(ctx.payload, campaign_id=999)
     with pytest.raises(Exception, match="campaign 999"):
         execute_simulation(JobContext(job_id=ctx.job_id, kind="simulate", payload=other,
-                                      session_factory=ctx.session_factory, report=ctx.report))
+                                      session_factory=ctx.session_factory, report=ctx.report, lease=ctx.lease))
 
 
 def test_simulate_refusals_store_nothing(client):

@@ -83,7 +83,7 @@ def test_page_shells_carry_the_path_ids(client: TestClient) -> None:
     assert 'data-run-id="42"' in client.get("/runs/42").text
     # unknown ids still get the page, whose script shows the API's 404 detail
     assert client.get("/runs/999999").status_code == 200
-    assert client.get("/runs/not-a-number").status_code == 422
+    assert client.get("/runs/not-a-number").status_code == 404   # a path that names no run
     assert client.get("/compare").status_code == 200
 
 

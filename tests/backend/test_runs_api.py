@@ -96,8 +96,8 @@ def run_in_process(factory, job_id: int) -> None:
     claimed = queue.claim(factory, "test")
     assert claimed is not None and claimed.id == job_id
     execute_run(JobContext(job_id=job_id, kind="identify", payload=claimed.payload, session_factory=factory,
-                           report=lambda f, m: False))
-    queue.finish(factory, job_id, JobStatus.SUCCEEDED, message="done")
+                           report=lambda f, m: False, lease=claimed.lease))
+    queue.finish(factory, job_id, JobStatus.SUCCEEDED, lease=claimed.lease, message="done")
 
 
 def post_run(client: TestClient, **body) -> dict:
@@ -332,12 +332,13 @@ def test_execute_run_is_idempotent(client: TestClient) -> None:
         payload = s.get(JobRow, job_id).payload
     assert payload == {"run_id": run_id, "poses": 30, "validation_poses": None}
 
-    def ctx(jid: int = job_id) -> JobContext:
+    def ctx(lease: str, jid: int = job_id) -> JobContext:
         return JobContext(job_id=jid, kind="identify", payload=payload, session_factory=factory,
-                          report=lambda f, m: False)
+                          report=lambda f, m: False, lease=lease)
 
-    assert queue.claim(factory, "w1").id == job_id
-    execute_run(ctx())                      # stored, then the worker is lost before `finish`
+    first_attempt = queue.claim(factory, "w1")
+    assert first_attempt.id == job_id
+    execute_run(ctx(first_attempt.lease))   # stored, then the worker is lost before `finish`
     with factory() as s:
         first = s.get(RunRow, run_id).result
         s.execute(update(JobRow).where(JobRow.id == job_id).values(heartbeat_at=utcnow() - timedelta(seconds=60)))
@@ -345,17 +346,18 @@ def test_execute_run_is_idempotent(client: TestClient) -> None:
     assert first is not None
     assert queue.recover_stale(factory, 10) == [job_id]
     n = counts(factory)
-    assert queue.claim(factory, "w2").attempts == 2
-    execute_run(ctx())                      # the re-run overwrites the same row
-    queue.finish(factory, job_id, JobStatus.SUCCEEDED)
+    second = queue.claim(factory, "w2")
+    assert second.attempts == 2
+    execute_run(ctx(second.lease))          # the re-run overwrites the same row
+    queue.finish(factory, job_id, JobStatus.SUCCEEDED, lease=second.lease)
     assert counts(factory) == n
     run = client.get(f"/api/runs/{run_id}").json()
     assert run["status"] == "succeeded" and run["result"] == first
     assert first["validation"]["n_poses"] == 9   # 30 − round(0.7 · 30): the 10 late poses left out
     assert not any(p.startswith("late") for p in first["validation"]["pose_ids"])
-    for jid in (job_id, job_id + 100):      # finished job, foreign job: nothing stored
-        with pytest.raises(Conflict):
-            execute_run(ctx(jid))
+    for lease, jid in ((second.lease, job_id), (first_attempt.lease, job_id), (second.lease, job_id + 100)):
+        with pytest.raises(Conflict):       # finished job, an old attempt, a foreign job: nothing stored
+            execute_run(ctx(lease, jid))
     assert client.get(f"/api/runs/{run_id}").json()["result"] == first and counts(factory) == n
 
 

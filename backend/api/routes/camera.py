@@ -25,14 +25,16 @@ from ...schemas.campaigns import CampaignRead
 from ...schemas.jobs import JobRead
 from ...services import camera as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..params import CampaignIdPath
+from ..routing import IdRoute
 from .campaigns import _check_length, _display_name, _LimitedMultiPart
 
-router = APIRouter(tags=["camera"])
+router = APIRouter(route_class=IdRoute, tags=["camera"])
 
 _NOT_FOUND = {404: {"description": "unknown campaign id"}}
 _JSON_HELP = "JSON text (or a small .json file part)"
 _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
-    "multipart/form-data": {"schema": {"type": "object", "required": ["images", "joints", "board"], "properties": {
+    "multipart/form-data": {"schema": {"type": "object", "additionalProperties": False, "required": ["images", "joints", "board"], "properties": {
         "images": {"type": "string", "format": "binary", "description": "zip of the campaign's image files"},
         "joints": {"type": "string", "format": "binary",
                    "description": "joint table CSV: image,q1_deg,…,qN_deg (or plain q1..qN with joint_unit)"},
@@ -103,7 +105,7 @@ def _collect(form: FormData, staging: Path) -> service.ImageUpload:
              responses={**_NOT_FOUND, 409: {"description": "not a camera campaign, closed, or an import pending"},
                         413: {"description": "upload over the limit"},
                         422: {"description": "a missing or invalid part, named"}})
-async def upload_images(campaign_id: int, request: Request, session: SessionDep,
+async def upload_images(campaign_id: CampaignIdPath, request: Request, session: SessionDep,
                         settings: SettingsDep) -> ImportStarted:
     """Queue a `camera_import` job for a zip of images and their joint table, with the
     camera's intrinsics (or calibration views) and the board. The job measures the camera's
@@ -131,7 +133,7 @@ async def upload_images(campaign_id: int, request: Request, session: SessionDep,
 
 @router.get("/api/campaigns/{campaign_id}/images", summary="Per-image status of a camera campaign",
             response_model=ImageList, responses={**_NOT_FOUND, 409: {"description": "not a camera campaign"}})
-def list_images(campaign_id: int, session: SessionDep) -> ImageList:
+def list_images(campaign_id: CampaignIdPath, session: SessionDep) -> ImageList:
     """Every image of the last completed import (file, status, reason, reprojection RMS px),
     counts per status, and the camera (intrinsics px; with the calibration report when it
     was calibrated from uploaded views)."""

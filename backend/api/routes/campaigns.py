@@ -8,7 +8,6 @@ service, in a worker thread (never in the event loop).
 
 from __future__ import annotations
 
-import json
 import re
 from typing import Annotated, Any
 
@@ -18,24 +17,29 @@ from pydantic import ValidationError
 from starlette.datastructures import FormData, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
+from robocal.io.measurements import parse_json
+
 from ...errors import BadInput, TooLarge
 from ...schemas.campaigns import (
     CampaignCreate, CampaignList, CampaignRead, CsvUploadOptions, MeasurementList, SimulateCreate, SimulateStarted,
     UploadResult,
 )
+from ...schemas.common import MAX_ID
 from ...schemas.jobs import JobRead
 from ...services import campaigns as service
 from ...services import simulate as simulation
 from ...services import uploads
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..params import CampaignIdPath, RobotIdQuery, RunIdQuery
+from ..routing import IdRoute
 
-router = APIRouter(tags=["campaigns"])
+router = APIRouter(route_class=IdRoute, tags=["campaigns"])
 
 FORM_FIELDS = tuple(CsvUploadOptions.model_fields)
 _NOT_FOUND = {404: {"description": "unknown campaign id"}}
 
 _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
-    "multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
+    "multipart/form-data": {"schema": {"type": "object", "additionalProperties": False, "required": ["file"], "properties": {
         "file": {"type": "string", "format": "binary", "description": "measurement CSV (UTF-8)"},
         "columns": {"type": "string", "description": "JSON column map (robocal ColumnMap.from_mapping)"},
         "length_unit": {"type": "string", "default": "mm"}, "angle_unit": {"type": "string", "default": "deg"},
@@ -92,12 +96,10 @@ async def _read_json(request: Request, limit: int) -> Any:
         body += chunk
         if len(body) > limit:
             raise _too_large(limit)
-    try:
-        return json.loads(body)
-    except UnicodeDecodeError:
-        raise BadInput("JSON body: not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise BadInput(f"JSON body: line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    try:  # bounded depth and integer length (robocal's `parse_json`), off the event loop
+        return await run_in_threadpool(parse_json, bytes(body))
+    except ValueError as exc:
+        raise BadInput(f"JSON body: {exc}") from None
 
 
 def _display_name(filename: str | None) -> str:
@@ -140,7 +142,7 @@ def create_campaign(body: CampaignCreate, session: SessionDep) -> CampaignRead:
 
 
 @router.get("/api/campaigns", summary="List campaigns", response_model=CampaignList)
-def list_campaigns(session: SessionDep, robot_id: int | None = None) -> CampaignList:
+def list_campaigns(session: SessionDep, robot_id: RobotIdQuery = None) -> CampaignList:
     """All campaigns, oldest first (optionally of one robot version)."""
     items = service.list_campaigns(session, robot_id=robot_id)
     return CampaignList(items=items, count=len(items))
@@ -148,7 +150,7 @@ def list_campaigns(session: SessionDep, robot_id: int | None = None) -> Campaign
 
 @router.get("/api/campaigns/{campaign_id}", summary="Read a campaign", response_model=CampaignRead,
             responses=_NOT_FOUND)
-def get_campaign(campaign_id: int, session: SessionDep) -> CampaignRead:
+def get_campaign(campaign_id: CampaignIdPath, session: SessionDep) -> CampaignRead:
     """One campaign: status, pose count, declared units, metadata (a simulated one holds its truth)."""
     return service.get_campaign(session, campaign_id=campaign_id)
 
@@ -159,7 +161,7 @@ def get_campaign(campaign_id: int, session: SessionDep) -> CampaignRead:
              responses={**_NOT_FOUND, 409: {"description": "closed (or simulated) campaign"},
                         413: {"description": "upload over the limit"},
                         422: {"description": "bad content: names the line and column, or the field"}})
-async def upload_measurements(campaign_id: int, request: Request, session: SessionDep,
+async def upload_measurements(campaign_id: CampaignIdPath, request: Request, session: SessionDep,
                               settings: SettingsDep) -> UploadResult:
     """Append poses to an open campaign: a multipart CSV (`file` plus optional column map and
     units; the shared datasets' layouts are recognised from the header) or a robocal JSON
@@ -184,22 +186,29 @@ async def upload_measurements(campaign_id: int, request: Request, session: Sessi
 
 @router.get("/api/campaigns/{campaign_id}/measurements", summary="Page through measurements",
             response_model=MeasurementList, responses=_NOT_FOUND)
-def list_measurements(campaign_id: int, session: SessionDep, offset: Annotated[int, Query(ge=0)] = 0,
-                      limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> MeasurementList:
-    """Poses in upload order: joints in deg (mm for prismatic joints), positions in mm."""
-    return service.list_measurements(session, campaign_id=campaign_id, offset=offset, limit=limit)
+def list_measurements(campaign_id: CampaignIdPath, session: SessionDep,
+                      offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many poses")] = 0,
+                      limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                      after_seq: Annotated[int | None, Query(
+                          ge=-1, le=MAX_ID, description="keyset cursor: the poses after this seq (the previous "
+                                                        "page's `next_after_seq`; -1: from the start); not with offset")
+                      ] = None) -> MeasurementList:
+    """Poses in upload order: joints in deg (mm for prismatic joints), positions in mm.
+    Deep pages are as fast by `after_seq` as the first; `offset` stays for random access."""
+    return service.list_measurements(session, campaign_id=campaign_id, offset=offset, limit=limit,
+                                     after_seq=after_seq)
 
 
 @router.post("/api/campaigns/{campaign_id}/close", summary="Close a campaign", response_model=CampaignRead,
              dependencies=[WriteGuard], responses={**_NOT_FOUND, 409: {"description": "already closed, or simulated"}})
-def close_campaign(campaign_id: int, session: SessionDep) -> CampaignRead:
+def close_campaign(campaign_id: CampaignIdPath, session: SessionDep) -> CampaignRead:
     """Close the campaign: its measurements are immutable from then on."""
     return service.close_campaign(session, campaign_id=campaign_id)
 
 
 @router.get("/api/campaigns/{campaign_id}/iso9283", summary="ISO 9283 accuracy and repeatability",
             responses={**_NOT_FOUND, 422: {"description": "the campaign has no cycle / target data"}})
-def iso9283(campaign_id: int, session: SessionDep, frame_run_id: int | None = None) -> dict[str, Any]:
+def iso9283(campaign_id: CampaignIdPath, session: SessionDep, frame_run_id: RunIdQuery = None) -> dict[str, Any]:
     """AP and RP per commanded point (mm; orientation terms in rad) for cycle data.
 
     `frame_run_id`: a finished run whose base/tool frames register this tracker set-up;

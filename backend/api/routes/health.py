@@ -6,8 +6,9 @@ from fastapi import APIRouter
 from sqlalchemy import text
 
 from ..deps import SessionDep
+from ..routing import IdRoute
 
-router = APIRouter(tags=["health"])
+router = APIRouter(route_class=IdRoute, tags=["health"])
 
 
 @router.get("/api/health")

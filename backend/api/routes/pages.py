@@ -20,7 +20,10 @@ from fastapi.templating import Jinja2Templates
 
 from frontend import TEMPLATES_DIR
 
-router = APIRouter(include_in_schema=False)
+from ..params import CampaignIdPath, RobotIdPath, RunIdPath
+from ..routing import IdRoute
+
+router = APIRouter(route_class=IdRoute, include_in_schema=False)
 templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
 
 PLOTLY_ROUTE = "/static/vendor/plotly.min.js"
@@ -58,22 +61,22 @@ def home(request: Request) -> HTMLResponse:
 
 
 @router.get("/robots/{robot_id}", response_class=HTMLResponse)
-def robot_page(request: Request, robot_id: int) -> HTMLResponse:
+def robot_page(request: Request, robot_id: RobotIdPath) -> HTMLResponse:
     return _page(request, "robot.html", f"Robot {robot_id}", robot_id=robot_id)
 
 
 @router.get("/campaigns/{campaign_id}", response_class=HTMLResponse)
-def campaign_page(request: Request, campaign_id: int) -> HTMLResponse:
+def campaign_page(request: Request, campaign_id: CampaignIdPath) -> HTMLResponse:
     return _page(request, "campaign.html", f"Campaign {campaign_id}", plots=True, campaign_id=campaign_id)
 
 
 @router.get("/campaigns/{campaign_id}/iso", response_class=HTMLResponse)
-def iso_page(request: Request, campaign_id: int) -> HTMLResponse:
+def iso_page(request: Request, campaign_id: CampaignIdPath) -> HTMLResponse:
     return _page(request, "iso.html", f"ISO 9283 — campaign {campaign_id}", plots=True, campaign_id=campaign_id)
 
 
 @router.get("/runs/{run_id}", response_class=HTMLResponse)
-def run_page(request: Request, run_id: int) -> HTMLResponse:
+def run_page(request: Request, run_id: RunIdPath) -> HTMLResponse:
     return _page(request, "run.html", f"Run {run_id}", plots=True, run_id=run_id)
 
 

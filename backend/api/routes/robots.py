@@ -7,8 +7,10 @@ from fastapi import APIRouter, Response, status
 from ...schemas.robots import RobotCreate, RobotList, RobotRead, RobotUpdate
 from ...services import robots as service
 from ..deps import SessionDep, WriteGuard
+from ..params import RobotIdPath
+from ..routing import IdRoute
 
-router = APIRouter(tags=["robots"])
+router = APIRouter(route_class=IdRoute, tags=["robots"])
 
 
 @router.get("/api/robots/builtin", summary="Names of the built-in robots", response_model=list[str])
@@ -35,7 +37,7 @@ def list_robots(session: SessionDep) -> RobotList:
 
 @router.get("/api/robots/{robot_id}", summary="Read a robot", response_model=RobotRead,
             responses={404: {"description": "unknown robot id"}})
-def get_robot(robot_id: int, session: SessionDep) -> RobotRead:
+def get_robot(robot_id: RobotIdPath, session: SessionDep) -> RobotRead:
     """One robot version with its robot file, parameters (mm / deg) and joint limits."""
     return service.get_robot(session, robot_id=robot_id)
 
@@ -45,7 +47,7 @@ def get_robot(robot_id: int, session: SessionDep) -> RobotRead:
                        201: {"description": "the robot was locked: a new version of its lineage", "model": RobotRead},
                        404: {"description": "unknown robot id"},
                        409: {"description": "the edit would change the joint count of a robot with campaigns"}})
-def update_robot(robot_id: int, body: RobotUpdate, session: SessionDep, response: Response) -> RobotRead:
+def update_robot(robot_id: RobotIdPath, body: RobotUpdate, session: SessionDep, response: Response) -> RobotRead:
     """Replace the robot file. While no run used the robot it is edited in place (200);
     once locked, the edit becomes a new version (same `lineage_id`, `version + 1`, 201)."""
     robot, created = service.update_robot(session, robot_id=robot_id, robot_file=body.robot_file)

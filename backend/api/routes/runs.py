@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from fastapi import APIRouter, Query, status
 
 from ...schemas.jobs import JobRead
-from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead
+from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunSummary
 from ...services import runs as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..params import CampaignIdQuery, RobotIdQuery, RunIdPath
+from ..routing import IdRoute
 
-router = APIRouter(tags=["runs"])
+router = APIRouter(route_class=IdRoute, tags=["runs"])
 
 
 @router.post("/api/runs", summary="Start an identification run", status_code=status.HTTP_202_ACCEPTED,
@@ -24,16 +28,23 @@ def create_run(body: RunCreate, session: SessionDep, settings: SettingsDep) -> R
 
 
 @router.get("/api/runs", summary="List runs", response_model=RunList)
-def list_runs(session: SessionDep, robot_id: int | None = None, campaign_id: int | None = None) -> RunList:
-    """Runs, oldest first, optionally of one robot version and/or one identification campaign."""
-    items = [RunRead.from_row(r) for r in service.list_runs(session, robot_id=robot_id, campaign_id=campaign_id)]
+def list_runs(session: SessionDep, robot_id: RobotIdQuery = None, campaign_id: CampaignIdQuery = None,
+              include_parameters: Annotated[bool, Query(
+                  description="add each summary's parameter table (as the robot page shows it)")] = False
+              ) -> RunList:
+    """Runs, oldest first, optionally of one robot version and/or one identification campaign:
+    summaries (validation statistics and fit, no per-pose arrays); the whole result is
+    `GET /api/runs/{id}`."""
+    items = [RunSummary.from_row(r, include_parameters=include_parameters)
+             for r in service.list_runs(session, robot_id=robot_id, campaign_id=campaign_id)]
     return RunList(items=items, count=len(items))
 
 
 @router.get("/api/runs/compare", summary="Compare runs on the same validation poses", response_model=RunComparison,
             responses={404: {"description": "unknown run id"}, 409: {"description": "a run has no result yet"},
                        422: {"description": "the runs do not share the same validation poses"}})
-def compare_runs(session: SessionDep, ids: str = Query(description="comma-separated run ids, e.g. 1,2,3")
+def compare_runs(session: SessionDep, ids: str = Query(description="comma-separated run ids, e.g. 1,2,3",
+                                                  pattern=r"^ *[0-9]+ *(, *[0-9]+ *)*$", max_length=500)
                  ) -> RunComparison:
     """After-stats of each run, the common 'before', per-pose errors and histograms on shared edges (mm)."""
     return service.compare_runs(session, ids=ids)
@@ -41,6 +52,6 @@ def compare_runs(session: SessionDep, ids: str = Query(description="comma-separa
 
 @router.get("/api/runs/{run_id}", summary="Read a run", response_model=RunRead,
             responses={404: {"description": "unknown run id"}})
-def get_run(run_id: int, session: SessionDep) -> RunRead:
+def get_run(run_id: RunIdPath, session: SessionDep) -> RunRead:
     """The run, its job's status, and its result once the job succeeded (mm / rad, see `unit`)."""
     return RunRead.from_row(service.get_run(session, run_id=run_id))

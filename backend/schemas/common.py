@@ -1,0 +1,35 @@
+"""Types every schema shares: bounded strict ids and the error body of every 4xx answer."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
+
+MAX_ID = 2**63 - 1
+"""The largest id an SQL BIGINT holds; ids are 1 … MAX_ID."""
+
+REQUEST_CONFIG = ConfigDict(extra="forbid", strict=True)
+"""Config of every JSON request body: unknown fields refused, and no lax coercion (`true` is
+not 1.0, `"3"` is not 3) — what the OpenAPI document says is exactly what is accepted."""
+
+RowId = Annotated[StrictInt, Field(ge=1, le=MAX_ID)]
+"""A database id in a request body: a JSON integer (not `true`, not `"3"`, not 3.0)."""
+
+
+class FieldError(BaseModel):
+    """One schema violation of a request (pydantic's error, as JSON)."""
+
+    loc: list[str | int] = Field(description="where: 'body', 'query', 'path' then the field names / indices")
+    msg: str
+    type: str
+    input: Any = None
+    ctx: dict[str, Any] | None = None
+
+
+class ErrorBody(BaseModel):
+    """The body of every error answer: one readable sentence, naming the row / field."""
+
+    detail: str = Field(description="what was expected and what arrived")
+    errors: list[FieldError] | None = Field(
+        default=None, description="on a 422 for a request that does not match its schema: each violation")
