@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
 from robocal.identify import _solve, identify  # noqa: E402
-from robocal.residuals import Residuals, register_base  # noqa: E402
+from robocal.registration import register_base  # noqa: E402
+from robocal.residuals import Residuals  # noqa: E402
 from robocal.kinematics import forward_kinematics  # noqa: E402
 from robocal.library import load_robot  # noqa: E402
 from robocal.measure.virtual import Instrument, measure, perturb  # noqa: E402

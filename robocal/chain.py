@@ -312,13 +312,13 @@ def _motion_jacobian(rot: BoolArray, state: ChainState, rows: int) -> FloatArray
     return out
 
 
-def forward_kinematics(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
+def chain_forward_kinematics(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
     """End transforms `T_world_tcp`: q `(..., n_joints)` -> `(..., 4, 4)` mm."""
     params, qf, batch = _check_inputs(chain, params, q)
     return propagate(chain, params, qf, with_frames=False).T.reshape(batch + (4, 4))
 
 
-def identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def chain_identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """FK and d(pose)/d(params) for every parameter at once.
 
     Args:
@@ -335,7 +335,7 @@ def identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tu
     return state.T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n_params))
 
 
-def joint_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def chain_joint_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """FK and the geometric Jacobian d(pose)/dq: `(..., 4, 4)`, `(..., 6, n_joints)`."""
     params, qf, batch = _check_inputs(chain, params, q)
     state = propagate(chain, params, qf, with_frames=False)
@@ -343,7 +343,7 @@ def joint_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[Float
     return state.T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n_joints))
 
 
-def link_frames(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
+def chain_link_frames(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
     """World transforms of the chain's link frames: `(..., F, 4, 4)` (F = len(frame_ends))."""
     params, qf, batch = _check_inputs(chain, params, q)
     frames = propagate(chain, params, qf).frames

@@ -23,8 +23,10 @@ from scipy.optimize import OptimizeResult, least_squares
 from .geometry import wrap_angle
 from .measure.sets import MeasurementSet
 from .observability import Identifiability, analyze
-from .residuals import Residuals, check_campaign, declared_noise, length_scale, register_base
-from .robot import Robot
+from .measure.checks import check_campaign, declared_noise
+from .registration import lever_length, register_base
+from .residuals import Residuals
+from .robot import Convention, Robot
 from .typing import FloatArray, IntArray
 
 DEFAULT_ROTATION_WEIGHT = 1000.0  # mm per rad: 1 mrad of orientation counts as 1 mm at 1 m lever
@@ -142,7 +144,7 @@ def _priority(robot: Robot, selected: Sequence[str]) -> list[int]:
     comp = set(robot.compensable)
 
     def rank(name: str) -> int:
-        if robot.convention.value == "mcpc":
+        if robot.convention is Convention.MCPC:
             return 0 if robot.param_groups[robot.index(name)] == "link" else 3
         if name.startswith("base."):
             return 0
@@ -247,10 +249,10 @@ def identify(
 
     if callback is not None and callback(0.0, "registering frames") is False:
         raise Cancelled("identification cancelled")
-    if warm_start and any(n.startswith("base.") for n in selected) and robot.convention.value != "mcpc":
+    if warm_start and any(n.startswith("base.") for n in selected) and robot.convention is not Convention.MCPC:
         x, L = register_base(robot, data, x)
     else:
-        L = length_scale(robot, data, x)
+        L = lever_length(robot, data, x)
     scale = np.where(is_angle, 1.0 / L, 1.0)
     if warm_start:
         x = _warm_start_frames(robot, data, selected, x, scale, L, noise_mm, rotation_weight,

@@ -35,7 +35,7 @@ def _p(robot: Robot, params: ArrayLike | None) -> FloatArray:
 
 def forward_kinematics(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """`T_world_tcp` for joint vectors q `(..., n)` -> `(..., 4, 4)` (mm)."""
-    return _chain.forward_kinematics(robot.chain, _p(robot, params), _q(robot, q))
+    return _chain.chain_forward_kinematics(robot.chain, _p(robot, params), _q(robot, q))
 
 
 def tcp_position(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
@@ -46,15 +46,15 @@ def tcp_position(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) ->
 def identification_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None
                             ) -> tuple[FloatArray, FloatArray]:
     """`(T (..., 4, 4), J (..., 6, P))`: TCP pose and its derivative w.r.t. every parameter."""
-    return _chain.identification_jacobian(robot.chain, _p(robot, params), _q(robot, q))
+    return _chain.chain_identification_jacobian(robot.chain, _p(robot, params), _q(robot, q))
 
 
 def joint_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None
                    ) -> tuple[FloatArray, FloatArray]:
     """`(T (..., 4, 4), J (..., 6, n))`: geometric Jacobian in the world frame."""
-    return _chain.joint_jacobian(robot.chain, _p(robot, params), _q(robot, q))
+    return _chain.chain_joint_jacobian(robot.chain, _p(robot, params), _q(robot, q))
 
 
 def link_frames(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """World transforms of the named frames (`robot.frame_names`): `(..., F, 4, 4)`."""
-    return _chain.link_frames(robot.chain, _p(robot, params), _q(robot, q))
+    return _chain.chain_link_frames(robot.chain, _p(robot, params), _q(robot, q))

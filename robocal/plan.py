@@ -27,7 +27,7 @@ from .kinematics import identification_jacobian, joint_jacobian
 from .measure.sets import MeasurementSet
 from .measure.virtual import sample_joints
 from .observability import column_scale, observability_indices
-from .residuals import length_scale
+from .registration import lever_length
 from .robot import Robot
 from .typing import ArrayLike, FloatArray, IntArray
 
@@ -68,7 +68,7 @@ def _information(robot: Robot, q: FloatArray, names: Sequence[str], rows: int) -
     idx = robot.indices(names)
     _, J = identification_jacobian(robot, q)
     data = MeasurementSet(q=q, position=np.zeros((len(q), 3)))
-    L = length_scale(robot, data)
+    L = lever_length(robot, data)
     scale = column_scale(robot.is_angle()[idx], L)
     Jr = J[:, :rows, :][:, :, idx] * scale
     if rows == 6:

@@ -41,7 +41,7 @@ from robocal.io.csvtable import read_header_fields
 from robocal.measure.camera import (Board, CameraIntrinsics, DetectionStatus, calibrate_intrinsics, import_campaign,
                                     read_image, read_joint_table)
 from robocal.measure.camera.campaign import IMAGE_SUFFIXES
-from robocal.residuals import check_campaign
+from robocal.measure.checks import check_campaign
 
 from ..core.config import Settings
 from ..core.db import utcnow

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 from robocal.kinematics import forward_kinematics
 from robocal.measure.sets import MeasurementSet
 from robocal.metrics import iso9283
-from robocal.residuals import register_base
+from robocal.registration import register_base
 from robocal.robot import JointType, Robot
 
 from ..core.db import utcnow
@@ -165,7 +165,7 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
                             "campaign": campaign.name, "instrument": campaign.instrument.value}
     sim = campaign.meta.get("simulated")
     if sim:
-        meta["instrument"] = dict(sim["instrument"])  # kind, noise, σ: robocal.residuals.declared_noise
+        meta["instrument"] = dict(sim["instrument"])  # kind, noise, σ: robocal.measure.checks.declared_noise
     # a camera import records the PnP noise robocal estimated for its poses
     meta.update(campaign.meta.get("pose_noise") or {})
     return MeasurementSet(q=np.array(q, dtype=float), position=np.column_stack([x, y, z]).astype(float),

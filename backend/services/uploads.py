@@ -21,7 +21,7 @@ from robocal.io.csvtable import read_header_fields
 from robocal.io.datasets import detect_format, read_ipa_6d, read_tracker_grid
 from robocal.io.measurements import ColumnMap, measurements_from_json, read_measurements_csv
 from robocal.measure.sets import MeasurementSet
-from robocal.residuals import check_campaign
+from robocal.measure.checks import check_campaign
 from robocal.units import angle_scale, length_scale
 
 from ..core.db import utcnow

@@ -371,4 +371,4 @@ def test_wrong_params_length_raises() -> None:
     with pytest.raises(ValueError, match=rf"expected params with shape \({P},\), got \({P},\s*1\)"):
         kinematics.identification_jacobian(robot, np.zeros(6), robot.params[:, None])
     with pytest.raises(ValueError, match=rf"expected params with shape \({P},\)"):
-        kernel.forward_kinematics(robot.chain, np.zeros(P + 1), np.zeros((2, 6)))
+        kernel.chain_forward_kinematics(robot.chain, np.zeros(P + 1), np.zeros((2, 6)))

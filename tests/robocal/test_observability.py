@@ -528,7 +528,7 @@ def test_tool_alpha_gamma_dependent_at_beta_90(beta_deg: float, sign: float) -> 
     puma = load_robot("puma560_mcpc").with_params({"beta[6]": np.radians(beta_deg)})
     q = _puma_poses(puma)
     names = puma.model_parameter_names()
-    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=len(q), length_scale_mm=_length_scale(puma, q),
+    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=len(q), length_scale_mm=_lever_length(puma, q),
                    noise_mm=NOISE_MM)
     assert info.rank == 29
     assert info.fixed == ("gamma[6]",)
@@ -552,7 +552,7 @@ def _puma_poses(robot: Robot, n: int = 25, seed: int = 0) -> np.ndarray:
     return sample_regular_joints(robot, n, np.random.default_rng(seed))
 
 
-def _length_scale(robot: Robot, q: np.ndarray) -> float:
+def _lever_length(robot: Robot, q: np.ndarray) -> float:
     """L: the largest TCP distance from the arm's root over the poses (as in identify): the
     base frame, or for MCPC the frame after B_0 (frame 1), which only places the arm."""
     F = link_frames(robot, q)
@@ -579,7 +579,7 @@ def test_puma560_mcpc_pose_measurements_full_rank_30() -> None:
     names = puma.model_parameter_names()
     assert len(names) == 30
     q = _puma_poses(puma)
-    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=25, length_scale_mm=_length_scale(puma, q),
+    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=25, length_scale_mm=_lever_length(puma, q),
                    noise_mm=NOISE_MM)
     assert info.rank == 30
     assert info.fixed == () and info.redundancies == () and info.null_space == ()
@@ -598,7 +598,7 @@ def test_puma560_mcpc_links_absorb_base_and_tool_frames() -> None:
     links = [i for i, g in enumerate(puma.param_groups) if g == "link"]
     frames = [i for i, g in enumerate(puma.param_groups) if g != "link"]
     q = _puma_poses(puma)
-    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=25, length_scale_mm=_length_scale(puma, q),
+    info = analyze(*_pose_rows(puma, q, names, 6), n_poses=25, length_scale_mm=_lever_length(puma, q),
                    noise_mm=NOISE_MM, priority=links + frames)
     assert info.rank == 30
     assert info.fitted == puma.model_parameter_names()
@@ -628,7 +628,7 @@ def test_puma560_mcpc_position_only_loses_exactly_five() -> None:
     puma = load_robot("puma560_mcpc")
     names = list(puma.model_parameter_names())
     q = _puma_poses(puma)
-    L = _length_scale(puma, q)
+    L = _lever_length(puma, q)
     J, _, is_angle = _pose_rows(puma, q, names, 3)
     s = np.linalg.svd(J * column_scale(is_angle, L), compute_uv=False)
     assert int(np.sum(s < 1e-10 * s[0])) == 5  # exact zeros are ~1e-17 here
@@ -667,7 +667,7 @@ def test_puma560_mcpc_position_only_at_seed_noise_also_loses_weak_wrist_directio
     puma = load_robot("puma560_mcpc")
     names = list(puma.model_parameter_names())
     q = _puma_poses(puma)
-    L = _length_scale(puma, q)
+    L = _lever_length(puma, q)
     J, _, is_angle = _pose_rows(puma, q, names, 3)
     s = np.linalg.svd(J * column_scale(is_angle, L), compute_uv=False)
     info = analyze(J, names, is_angle, n_poses=25, length_scale_mm=L, noise_mm=NOISE_MM)
