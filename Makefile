@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: start test bench clean
+.PHONY: start test test-fast lint bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +17,16 @@ start: $(BIN)/.installed
 
 test: $(BIN)/.installed
 	$(BIN)/python -m pytest -q
+
+# the suite without the tests marked slow (browsers, fuzzed real servers, Monte Carlo)
+test-fast: $(BIN)/.installed
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# ruff on everything; mypy strict on the library, and checked on the service
+lint: $(BIN)/.installed
+	$(BIN)/ruff check .
+	$(BIN)/mypy robocal
+	$(BIN)/mypy backend
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_identify.py

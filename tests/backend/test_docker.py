@@ -25,6 +25,7 @@ import venv
 from pathlib import Path
 
 import httpx
+import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parents[2]
@@ -184,6 +185,7 @@ def test_context_leaves_out_local_state(tmp_path: Path) -> None:
     assert not _ignored("pyproject.toml", patterns) and not _ignored("README.md", patterns)
 
 
+@pytest.mark.slow  # a clean venv and a pip install of the package: a minute
 def test_dockerfile_install_and_start_steps_in_a_clean_venv(tmp_path: Path) -> None:
     ins = _instructions()
     install = [rest for w, rest in ins if w == "RUN" and "pip install" in rest]

@@ -9,6 +9,8 @@ import pytest
 
 from robocal.experiments import camera
 
+pytestmark = pytest.mark.slow  # the camera experiment renders and measures many images: ~15 s
+
 
 @pytest.fixture(scope="module")
 def result():

@@ -11,6 +11,8 @@ import pytest
 
 from robocal.experiments import seed000, seed002
 
+pytestmark = pytest.mark.slow  # Monte-Carlo trials of the seeds' experiments: ~30 s
+
 
 @pytest.fixture(scope="module")
 def seed002_run():
