@@ -12,18 +12,12 @@ one transaction, the `camera_import` job is queued, the staging directory become
 scratch directory `<data_dir>/jobs/<job id>/`, and the campaign records the import. A
 refusal raises before anything is stored (the caller removes the staging directory).
 
-Job (`execute_import`, in a solver process): calibrate the intrinsics first when calibration
-views were uploaded (per-view status and reprojection error), import the campaign with
-progress per image, then replace the campaign's camera rows (the ok images of its previous
-import) by the new ones, and store the per-image report in `campaign.meta["images"]`
-and the camera in `campaign.meta["camera"]`, in one transaction guarded by the job still
-running, the campaign open and this job being its latest import. Nothing is closed. The
-scratch directory is removed at the end, whatever happened.
+The job itself (`execute_import`, in a solver process) is `backend.services.camera_import`.
+Read side: `list_images`, the per-image report of the last completed import.
 """
 
 from __future__ import annotations
 
-import math
 import re
 import shutil
 import uuid
@@ -31,26 +25,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pydantic import TypeAdapter, ValidationError
-from sqlalchemy import delete, func, insert, select, update
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from robocal.io.archive import ExtractedZip, ZipLimits, extract_zip
 from robocal.io.csvtable import read_header_fields
-from robocal.measure.camera import (Board, CameraIntrinsics, DetectionStatus, calibrate_intrinsics, import_campaign,
-                                    read_image, read_joint_table)
+from robocal.measure.camera import (
+    Board,
+    CameraIntrinsics,
+    DetectionStatus,
+    read_joint_table,
+)
 from robocal.measure.camera.campaign import IMAGE_SUFFIXES
-from robocal.measure.checks import check_campaign
 
 from ..core.config import Settings
 from ..core.db import utcnow
 from ..errors import BadInput, Conflict, NotFound
-from ..models import CampaignRow, CampaignStatus, Instrument, JobRow, JobStatus, MeasurementRow
+from ..models import CampaignRow, Instrument, JobRow, JobStatus
 from ..schemas.camera import BoardIn, CameraRead, ImageList, ImageRead, ImageUploadOptions, IntrinsicsIn
 from ..worker import queue
-from ..worker.tasks import JobContext
-from .campaigns import lock_open_campaign, writable_campaign
+from .campaigns import writable_campaign
 from .robots import load_robot_model
 from .uploads import POSE_ID_MAX, _NamedText
 
@@ -312,203 +307,3 @@ def list_images(session: Session, *, campaign_id: int) -> ImageList:
                      counts=meta.get("image_counts") or _zero_counts(),
                      camera=None if camera is None else CameraRead(**camera),
                      job_id=(meta.get("camera_import") or {}).get("job_id"))
-
-
-# --- the job --------------------------------------------------------------------------------
-class _ProgressBoard:
-    """The board, reporting progress each time `import_campaign` looks for it in an image
-    (readable images of the right size; the others are reported by robocal without a look)."""
-
-    def __init__(self, board: Board, report, n: int) -> None:  # noqa: ANN001
-        self._board, self._report, self._n, self._k = board, report, max(n, 1), 0
-
-    def detect(self, image: np.ndarray):  # noqa: ANN201
-        self._report(self._k, self._n)
-        self._k += 1
-        return self._board.detect(image)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._board, name)
-
-    def __repr__(self) -> str:
-        return repr(self._board)
-
-
-def _row(name: str, status: DetectionStatus | str, reason: str = "", rms: float | None = None) -> dict[str, Any]:
-    value = status.value if isinstance(status, DetectionStatus) else status
-    return {"file": name, "status": value, "reason": reason,
-            "reprojection_rms_px": None if rms is None or not math.isfinite(rms) else float(rms)}
-
-
-def _finite(values: dict[str, float]) -> dict[str, float | None]:
-    return {k: (float(v) if math.isfinite(v) else None) for k, v in values.items()}
-
-
-def _calibrate(folder: Path, board: Board, model: str, ctx: JobContext, span: float
-               ) -> tuple[CameraIntrinsics, dict[str, Any]]:
-    """Zhang calibration from every image file under `folder`; per-view status and RMS."""
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    rows: list[dict[str, Any]] = []
-    points, used, size = [], [], None
-    for k, path in enumerate(files):
-        name = path.relative_to(folder).as_posix()
-        ctx.progress(span * k / len(files), f"calibration view {k + 1} of {len(files)}: {name}")
-        try:
-            image = read_image(path)
-        except ValueError as exc:
-            rows.append(_row(name, DetectionStatus.UNREADABLE, str(exc)))
-            continue
-        shape = (image.shape[1], image.shape[0])
-        if size is not None and shape != size:
-            rows.append(_row(name, DetectionStatus.UNREADABLE, f"image {name!r} is {shape[0]} x {shape[1]} px, "
-                                                               f"the first calibration view {size[0]} x {size[1]}"))
-            continue
-        size = shape
-        det = board.detect(image)
-        if not det.found:
-            rows.append(_row(name, det.status, det.reason))
-            continue
-        used.append(len(rows))
-        rows.append(_row(name, DetectionStatus.OK))
-        points.append(det.image_points)
-    if len(points) < MIN_CALIBRATION_VIEWS:
-        why = "; ".join(f"{r['file']}: {r['reason']}" for r in rows if r["status"] != "ok")[:400]
-        raise BadInput(f"calibration_images: the board was found in {len(points)} of {len(files)} views, "
-                       f"at least {MIN_CALIBRATION_VIEWS} are needed ({why})")
-    ctx.progress(span, f"calibrating the camera from {len(points)} views")
-    try:
-        cal = calibrate_intrinsics(board.object_points(), points, size, model=model)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise BadInput(f"calibration_images: calibration failed: {exc}") from None
-    for i, rms in zip(used, cal.per_image_rms_px):
-        rows[i]["reprojection_rms_px"] = float(rms)
-    return cal.intrinsics, {"model": model, "rms_px": float(cal.rms_px), "n_images": len(files),
-                            "n_used": len(points), "std": _finite(cal.std), "images": rows}
-
-
-def _no_usable_image(counts: dict[str, int], items: list[dict[str, Any]]) -> BadInput:
-    shown = ", ".join(f"{k} {v}" for k, v in counts.items() if v and k not in ("total", "ok"))
-    why = "; ".join(f"{r['file']}: {r['reason']}" for r in items if r["status"] != "ok")[:600]
-    return BadInput(f"no usable image among the {counts['total']} listed ({shown}): {why}")
-
-
-def execute_import(ctx: JobContext) -> None:
-    """Job body of kind `camera_import` (see the module docstring)."""
-    p = ctx.payload
-    campaign_id, scratch = int(p["campaign_id"]), Path(p["scratch"])
-    try:
-        if not (scratch / IMAGES_DIR).is_dir():
-            raise Conflict(f"job {ctx.job_id}: its scratch directory with the uploaded images is gone; "
-                           f"upload the images again")
-        ctx.progress(0.0, "loading the campaign")
-        with ctx.session_factory() as session:
-            campaign = session.get(CampaignRow, campaign_id)
-            if campaign is None:
-                raise NotFound(f"campaign {campaign_id} does not exist")
-            _check_current(campaign, ctx.job_id)  # fail fast; checked again where it is stored
-            robot = load_robot_model(session, campaign.robot_id)
-        board = _board_from_spec(p["board"])
-        cal_span = 0.3 if p["calibrate"] else 0.0
-        if p["calibrate"]:
-            intrinsics, calibration = _calibrate(scratch / CALIBRATION_DIR, board, p["distortion_model"], ctx, cal_span)
-        else:
-            intrinsics, calibration = CameraIntrinsics(**_intrinsics_args(p["intrinsics"])), None
-        span = 0.95 - cal_span
-
-        def report(k: int, n: int) -> None:
-            ctx.progress(cal_span + span * k / n, f"looking for the board in image {k + 1} of {n}")
-
-        result = import_campaign(scratch / IMAGES_DIR, _ProgressBoard(board, report, int(p["n_listed"])), intrinsics,
-                                 joints=scratch / FILE_PARTS["joints"], joint_unit=p["joint_unit"],
-                                 n_joints=robot.n_joints, max_rms_px=float(p["max_rms_px"]))
-        items = [_row(r["image"], r["status"], r["reason"], r["rms_px"]) for r in result.report()]
-        items += [_row(n, "unlisted", "in the archive but not listed in the joint table") for n in result.unlisted]
-        counts = result.counts()
-        if not result.ok:
-            raise _no_usable_image(counts, items)
-        data = result.measurements()
-        try:
-            check_campaign(robot, data)
-        except ValueError as exc:
-            raise BadInput(f"joints: {exc}") from None
-        camera = {**intrinsics.as_dict(), "unit": "px", "source": "calibrated" if calibration else "given",
-                  "calibration": calibration}
-        ctx.progress(0.97, f"storing {data.n_poses} camera poses")
-        _store(ctx, campaign_id, data, items=items, counts=counts, camera=camera, units=p["units"])
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-
-
-def _board_from_spec(spec: dict[str, Any]) -> Board:
-    return _BOARD.validate_python(spec).to_robocal()
-
-
-def _intrinsics_args(d: dict[str, Any]) -> dict[str, Any]:
-    return {"fx": d["fx"], "fy": d["fy"], "cx": d["cx"], "cy": d["cy"], "width": d["width"], "height": d["height"],
-            "dist": tuple(d[k] for k in ("k1", "k2", "p1", "p2", "k3"))}
-
-
-def _check_current(campaign: CampaignRow, job_id: int) -> None:
-    """Conflict unless the campaign is open and `job_id` is its latest image import."""
-    latest = (campaign.meta.get("camera_import") or {}).get("job_id")
-    if latest != job_id:
-        raise Conflict(f"campaign {campaign.id}: a later upload (job {latest}) replaced this import; "
-                       f"nothing of job {job_id} was stored")
-    if campaign.status is not CampaignStatus.OPEN:
-        raise Conflict(f"campaign {campaign.id} was closed before the import of job {job_id} finished: "
-                       f"nothing was stored")
-
-
-def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any]],  # noqa: ANN001
-           counts: dict[str, int], camera: dict[str, Any], units: dict[str, str]) -> None:
-    """Replace the campaign's camera rows (the ok images of its previous import) by `data`,
-    with the report, in one transaction; only while this job runs and is the campaign's
-    latest import, and the campaign is open."""
-    M, table = MeasurementRow, CampaignRow.__table__
-    running = ctx.owns_job()  # this attempt still owns the job (running, under its lease)
-    with ctx.session_factory() as session:
-        try:
-            lock_open_campaign(session, campaign_id)   # first: a concurrent upload waits (else: refused below)
-            campaign = session.scalars(select(CampaignRow).where(CampaignRow.id == campaign_id)).one_or_none()
-            if campaign is None:
-                raise NotFound(f"campaign {campaign_id} does not exist")
-            _check_current(campaign, ctx.job_id)
-            meta = dict(campaign.meta or {})
-            previous = [r["file"] for r in meta.get("images", []) if r.get("status") == "ok"]
-            ids = [str(i) for i in data.ids]
-            where_others = [M.campaign_id == campaign_id]
-            if previous:
-                where_others.append(M.pose_id.not_in(previous))
-            others = set(session.scalars(select(M.pose_id).where(*where_others)))
-            if others and not campaign.has_orientation:
-                raise BadInput(f"campaign {campaign_id} holds position-only poses from a CSV upload; camera poses "
-                               f"carry orientation: import the images into a campaign of their own")
-            clash = [i for i in ids if i in others]
-            if clash:
-                raise BadInput(f"campaign {campaign_id}: pose id(s) {clash[:5]} of the images are already stored by "
-                               f"a CSV upload; pose ids must be unique in a campaign")
-            if previous:
-                session.execute(delete(M).where(M.campaign_id == campaign_id, M.pose_id.in_(previous)))
-            last = session.scalar(select(func.max(M.seq)).where(M.campaign_id == campaign_id))
-            start = 0 if last is None else last + 1
-            n = data.n_poses
-            q, pos, rot = data.q.tolist(), data.position.tolist(), data.rotation.reshape(n, 9).tolist()
-            rows = [{"campaign_id": campaign_id, "seq": start + k, "pose_id": ids[k], "q": q[k], "x": pos[k][0],
-                     "y": pos[k][1], "z": pos[k][2], "rotation": rot[k], "weight": None, "cycle": None,
-                     "target": None} for k in range(n)]
-            session.execute(insert(M.__table__), rows)
-            meta["camera_import"] = {**meta["camera_import"], "imported_at": utcnow().isoformat(), "stored": n}
-            # the PnP noise robocal declares (identify reads it from a MeasurementSet's meta)
-            noise = {k: data.meta[k] for k in ("position_sigma_mm", "rotation_sigma_rad") if k in data.meta}
-            meta.update(images=items, image_counts=counts, camera=camera, pose_noise=noise)
-            done = session.execute(
-                update(table).where(table.c.id == campaign_id, table.c.status == CampaignStatus.OPEN, running)
-                .values(n_poses=select(func.count()).where(M.campaign_id == campaign_id).scalar_subquery(),
-                        has_orientation=True, units=dict(units), meta=meta))
-            if done.rowcount != 1:
-                raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or "
-                               f"cancelled) or campaign {campaign_id} was closed: nothing was stored")
-            session.commit()
-        except BaseException:
-            session.rollback()
-            raise

@@ -48,11 +48,13 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from robocal.identify import Cancelled
+
 from ..core.config import Settings
 from ..core.db import make_engine, make_session_factory, utcnow
 from ..models import JobRow, JobStatus
 from . import queue
-from .tasks import JobCancelled, JobContext, resolve
+from .tasks import JobContext, resolve
 
 log = logging.getLogger("robocal.worker")
 
@@ -127,13 +129,9 @@ def run_job(job_id: int, kind: str, payload: dict[str, Any], lease: str, heartbe
         task = resolve(kind)
         task(JobContext(job_id=job_id, kind=kind, payload=payload, session_factory=factory, report=report,
                         lease=lease))
-    except JobCancelled as exc:
-        return final(JobStatus.CANCELLED, message=str(exc))
+    except Cancelled as exc:  # from a progress report or from inside a solve
+        return final(JobStatus.CANCELLED, message=str(exc) or "cancelled")
     except Exception as exc:  # noqa: BLE001 — any failure of a job body is the job's failure
-        from robocal.identify import Cancelled
-
-        if isinstance(exc, Cancelled):
-            return final(JobStatus.CANCELLED, message="cancelled during the solve")
         detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
         return final(JobStatus.FAILED, message="failed", error=detail)
     finally:

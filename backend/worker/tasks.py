@@ -12,12 +12,10 @@ from typing import Any, Callable
 from sqlalchemy import Exists, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from robocal.identify import Cancelled
+
 from ..models import JobRow
 from .queue import attempt_owns
-
-
-class JobCancelled(Exception):
-    """Raised by `JobContext.progress` when a cancel was requested."""
 
 
 @dataclass
@@ -25,7 +23,7 @@ class JobContext:
     """What a task body sees: its job, a session factory, the progress reporter, and the
     lease of this attempt.
 
-    `progress(fraction, message)` stores progress and heartbeat and raises `JobCancelled`
+    `progress(fraction, message)` stores progress and heartbeat and raises robocal's `Cancelled` (the one cancel exception: a solve's callback raises it too)
     when the job was asked to stop (or is no longer this attempt's); `should_continue(fraction,
     message)` is the same as a boolean, the shape `robocal.identify(callback=…)` expects.
     """
@@ -46,7 +44,7 @@ class JobContext:
 
     def progress(self, fraction: float, message: str) -> None:
         if self.report(fraction, message):
-            raise JobCancelled(f"job {self.job_id} cancelled")
+            raise Cancelled(f"job {self.job_id} cancelled")
 
     def should_continue(self, fraction: float, message: str) -> bool:
         return not self.report(fraction, message)
@@ -56,7 +54,7 @@ class JobContext:
 TASKS: dict[str, str] = {
     "identify": "backend.services.runs:execute_run",
     "simulate": "backend.services.simulate:execute_simulation",
-    "camera_import": "backend.services.camera:execute_import",
+    "camera_import": "backend.services.camera_import:execute_import",
 }
 
 

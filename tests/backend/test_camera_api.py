@@ -23,7 +23,7 @@ from backend.main import create_app
 from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 from backend.errors import Conflict
 from backend.models import JobStatus
-from backend.services.camera import execute_import
+from backend.services.camera_import import execute_import
 from backend.services.campaigns import load_measurements
 from backend.worker import queue
 from backend.worker.tasks import JobContext

@@ -1,7 +1,7 @@
 """Routes for camera campaigns: upload images (a `camera_import` job) and read the per-image report.
 
-The multipart body is read from the request stream here, as for CSV uploads (the size
-limit, the 413 and the display names are `campaigns`' helpers): each file part goes chunk by
+The multipart body is read from the request stream here, with `backend.api.uploads` as for
+CSV uploads (the size limit, the 413, the display names): each file part goes chunk by
 chunk straight into a fresh staging directory under `<data_dir>/jobs/`, under a fixed name
 per part (never the client's file name), and the request stops with 413 as soon as the
 parts together pass `settings.upload_limit_bytes`. Checking, unpacking and queueing run in
@@ -17,7 +17,6 @@ from pathlib import Path
 from fastapi import APIRouter, Request, status
 from fastapi.concurrency import run_in_threadpool
 from starlette.datastructures import FormData, UploadFile
-from starlette.formparsers import MultiPartException
 
 from ...errors import BadInput
 from ...schemas.camera import ImageList, ImportStarted
@@ -27,7 +26,7 @@ from ...services import camera as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
 from ..params import CampaignIdPath
 from ..routing import IdRoute
-from .campaigns import _check_length, _display_name, _LimitedMultiPart
+from ..uploads import LimitedMultiPart, display_name, parse_multipart
 
 router = APIRouter(route_class=IdRoute, tags=["camera"])
 
@@ -52,13 +51,12 @@ _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
     }}}}}}
 
 
-class _ScratchMultiPart(_LimitedMultiPart):
-    """`_LimitedMultiPart` for the camera upload's parts: the byte limit counts every file
+class _ScratchMultiPart(LimitedMultiPart):
+    """`LimitedMultiPart` for the camera upload's parts: the byte limit counts every file
     part together, and each file part is written straight into `folder/FILE_PARTS[part]`."""
 
     def __init__(self, request: Request, limit: int, folder: Path) -> None:
-        super().__init__(request, limit)
-        self.max_files, self.max_fields = len(service.FILE_PARTS), len(service.FIELD_PARTS)
+        super().__init__(request, limit, max_files=len(service.FILE_PARTS), max_fields=len(service.FIELD_PARTS))
         self.folder = folder
         self.seen: set[str] = set()
 
@@ -82,18 +80,14 @@ class _ScratchMultiPart(_LimitedMultiPart):
 
 
 async def _read_parts(request: Request, limit: int, folder: Path) -> FormData:
-    _check_length(request, limit, slack=len(service.FIELD_PARTS) * 64 * 1024 + 4096)
-    try:
-        return await _ScratchMultiPart(request, limit, folder).parse()
-    except MultiPartException as exc:
-        raise BadInput(f"multipart body: {exc}") from None
+    return await parse_multipart(_ScratchMultiPart(request, limit, folder), request, limit, len(service.FIELD_PARTS))
 
 
 def _collect(form: FormData, staging: Path) -> service.ImageUpload:
     twice = [k for k, n in Counter(k for k, _ in form.multi_items()).items() if n > 1]
     if twice:
         raise BadInput(f"{twice[0]}: given twice; expected each part once")
-    files = {k: _display_name(v.filename or service.FILE_PARTS[k]) for k, v in form.multi_items()
+    files = {k: display_name(v.filename or service.FILE_PARTS[k], service.FILE_PARTS[k]) for k, v in form.multi_items()
              if isinstance(v, UploadFile)}
     fields = {k: v for k, v in form.multi_items() if isinstance(v, str)}
     return service.ImageUpload(staging=staging, files=files, fields=fields)

@@ -1,27 +1,28 @@
 """Routes for campaigns and their measurements (uploads, pages, close, ISO 9283, simulation).
 
-Uploads are read from the request stream here (HTTP plumbing): the CSV part is spooled to
-a temporary file chunk by chunk while its bytes are counted, and the request stops with 413
-as soon as it passes `settings.upload_limit_bytes`. The parsing and storing run in the
-service, in a worker thread (never in the event loop).
+Uploads are read from the request stream by `backend.api.uploads` (HTTP plumbing: the CSV
+part spooled chunk by chunk, 413 as soon as it passes `settings.upload_limit_bytes`). The
+parsing and storing run in the service, in a worker thread (never in the event loop).
 """
 
 from __future__ import annotations
 
-import re
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import ValidationError
 from starlette.datastructures import FormData, UploadFile
-from starlette.formparsers import MultiPartException, MultiPartParser
 
-from robocal.io.measurements import parse_json
-
-from ...errors import BadInput, TooLarge
+from ...errors import BadInput
 from ...schemas.campaigns import (
-    CampaignCreate, CampaignList, CampaignRead, CsvUploadOptions, MeasurementList, SimulateCreate, SimulateStarted,
+    CampaignCreate,
+    CampaignList,
+    CampaignRead,
+    CsvUploadOptions,
+    MeasurementList,
+    SimulateCreate,
+    SimulateStarted,
     UploadResult,
 )
 from ...schemas.common import MAX_ID
@@ -32,6 +33,7 @@ from ...services import uploads
 from ..deps import SessionDep, SettingsDep, WriteGuard
 from ..params import CampaignIdPath, RobotIdQuery, RunIdQuery
 from ..routing import IdRoute
+from ..uploads import display_name, read_form, read_json
 
 router = APIRouter(route_class=IdRoute, tags=["campaigns"])
 
@@ -50,63 +52,6 @@ _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": {"type": "object", "required": ["units", "poses"], "properties": {
         "units": {"type": "object", "example": {"length": "mm", "angle": "deg"}},
         "poses": {"type": "array", "items": {"type": "object"}}}}}}}}
-
-
-# --- reading an upload from the request stream ---------------------------------------------
-def _too_large(limit: int) -> TooLarge:
-    return TooLarge(f"upload larger than the limit of {limit} bytes ({limit / 2**20:.3g} MB, "
-                    f"ROBOCAL_UPLOAD_LIMIT_MB): split the file into several uploads")
-
-
-class _LimitedMultiPart(MultiPartParser):
-    """Starlette's streaming multipart parser, stopping once the file part passes `limit` bytes."""
-
-    def __init__(self, request: Request, limit: int) -> None:
-        super().__init__(request.headers, request.stream(), max_files=1, max_fields=len(FORM_FIELDS),
-                         max_part_size=64 * 1024)
-        self.limit, self.file_bytes = limit, 0
-
-    def on_part_data(self, data: bytes, start: int, end: int) -> None:
-        if self._current_part.file is not None:
-            self.file_bytes += end - start
-            if self.file_bytes > self.limit:
-                raise _too_large(self.limit)
-        super().on_part_data(data, start, end)
-
-
-def _check_length(request: Request, limit: int, slack: int = 0) -> None:
-    """Refuse at once when the declared body size already passes the limit."""
-    declared = request.headers.get("content-length", "")
-    if declared.isdigit() and int(declared) > limit + slack:
-        raise _too_large(limit)
-
-
-async def _read_form(request: Request, limit: int) -> FormData:
-    _check_length(request, limit, slack=len(FORM_FIELDS) * 64 * 1024 + 4096)
-    try:
-        return await _LimitedMultiPart(request, limit).parse()
-    except MultiPartException as exc:
-        raise BadInput(f"multipart body: {exc}") from None
-
-
-async def _read_json(request: Request, limit: int) -> Any:
-    _check_length(request, limit)
-    body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > limit:
-            raise _too_large(limit)
-    try:  # bounded depth and integer length (robocal's `parse_json`), off the event loop
-        return await run_in_threadpool(parse_json, bytes(body))
-    except ValueError as exc:
-        raise BadInput(f"JSON body: {exc}") from None
-
-
-def _display_name(filename: str | None) -> str:
-    """The client's file name for messages only (never a path): last component, printable."""
-    name = re.split(r"[\\/]", filename or "")[-1]
-    name = re.sub(r"[^\w.\- ()]+", "_", name).strip()[:100]
-    return name or "upload.csv"
 
 
 def _csv_options(form: FormData) -> tuple[UploadFile, CsvUploadOptions]:
@@ -170,16 +115,16 @@ async def upload_measurements(campaign_id: CampaignIdPath, request: Request, ses
     limit = settings.upload_limit_bytes
     content_type = request.headers.get("content-type", "").lower()
     if content_type.startswith("application/json"):
-        payload = await _read_json(request, limit)
+        payload = await read_json(request, limit)
         return await run_in_threadpool(lambda: uploads.upload_json(session, campaign_id=campaign_id, payload=payload))
     if not content_type.startswith("multipart/form-data"):
         raise BadInput(f"Content-Type: expected multipart/form-data (CSV file) or application/json, "
                        f"got {content_type or 'none'!r}")
-    form = await _read_form(request, limit)
+    form = await read_form(request, limit, max_fields=len(FORM_FIELDS))
     try:
         file, options = _csv_options(form)
         return await run_in_threadpool(lambda: uploads.upload_csv(
-            session, campaign_id=campaign_id, file=file.file, filename=_display_name(file.filename), options=options))
+            session, campaign_id=campaign_id, file=file.file, filename=display_name(file.filename), options=options))
     finally:
         await form.close()
 
