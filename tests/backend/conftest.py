@@ -8,9 +8,13 @@ from typing import Iterator
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import func, select
 
 from backend.core.config import Settings
 from backend.main import create_app
+from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
+
+TABLES = (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow)
 
 
 def make_settings(tmp_path: Path, **overrides) -> Settings:
@@ -55,3 +59,20 @@ def wait_for_job(client: TestClient, job_id: int, timeout: float = 60.0) -> dict
             return job
         time.sleep(0.1)
     raise AssertionError(f"job {job_id} did not finish in {timeout} s: {job}")
+
+
+def row_counts(client: TestClient) -> dict[str, int]:
+    """Rows per table of the app's database."""
+    with client.app.state.session_factory() as s:
+        return {t.__tablename__: s.scalar(select(func.count()).select_from(t)) for t in TABLES}
+
+
+def stored_state(client: TestClient) -> tuple:
+    """What a refused request must leave alone: row counts (robots, campaigns, measurements,
+    jobs, runs), every campaign row, and every path under the job scratch directory."""
+    with client.app.state.session_factory() as s:
+        counts = tuple(s.scalar(select(func.count()).select_from(t)) for t in TABLES)
+        rows = [(c.id, c.status, c.n_poses, c.has_orientation, c.units, c.meta)
+                for c in s.scalars(select(CampaignRow).order_by(CampaignRow.id))]
+    jobs = client.app.state.settings.data_dir / "jobs"
+    return counts, rows, sorted(str(p.relative_to(jobs)) for p in jobs.rglob("*")) if jobs.exists() else []

@@ -5,10 +5,9 @@ from __future__ import annotations
 import re
 
 import pytest
-from sqlalchemy import func, select
 
-from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 from robocal.io.measurements import measurements_to_json
+from tests.backend.conftest import row_counts
 from tests.backend.test_campaigns_api import csv_text, ur5_poses
 
 GOOD = {"Authorization": "Bearer s3cret"}
@@ -16,10 +15,7 @@ BAD_HEADERS = [{}, {"Authorization": "Bearer wrong"}, {"Authorization": "s3cret"
 WRITES = {"POST", "PUT", "PATCH", "DELETE"}
 
 
-def counts(client) -> dict[str, int]:
-    with client.app.state.session_factory() as s:
-        return {t.__tablename__: s.scalar(select(func.count()).select_from(t))
-                for t in (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow)}
+counts = row_counts
 
 
 def write_routes(app) -> list[tuple[str, str]]:

@@ -17,11 +17,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
-from sqlalchemy import func, select
 
-from backend.main import create_app
-from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 from backend.errors import Conflict
+from backend.main import create_app
 from backend.models import JobStatus
 from backend.services.camera_import import execute_import
 from backend.services.campaigns import load_measurements
@@ -31,7 +29,7 @@ from robocal.experiments import camera as experiment
 from robocal.geometry import invert_transform, make_transform
 from robocal.kinematics import forward_kinematics
 from robocal.measure.camera import CameraIntrinsics, Renderer, import_campaign, write_campaign
-from tests.backend.conftest import make_settings, wait_for_job
+from tests.backend.conftest import make_settings, stored_state, wait_for_job
 
 CAMERA = CameraIntrinsics(fx=700.0, fy=700.0, cx=324.3, cy=237.1, width=640, height=480,
                           dist=(-0.2, 0.08, 0.0, 0.0, 0.0))
@@ -106,15 +104,7 @@ def files(tmp_path_factory) -> Files:
 
 
 # --- helpers -----------------------------------------------------------------------------
-def state(client) -> tuple:
-    """What a refused request must not change: row counts, every campaign row, the job scratch."""
-    with client.app.state.session_factory() as s:
-        counts = tuple(s.scalar(select(func.count()).select_from(t))
-                       for t in (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow))
-        rows = [(c.id, c.status, c.n_poses, c.has_orientation, c.units, c.meta)
-                for c in s.scalars(select(CampaignRow).order_by(CampaignRow.id))]
-    jobs = client.app.state.settings.data_dir / "jobs"
-    return counts, rows, sorted(p.name for p in jobs.iterdir()) if jobs.exists() else []
+state = stored_state
 
 
 def new_campaign(client, instrument: str = "camera", robot_id: int | None = None) -> tuple[int, int]:

@@ -20,14 +20,13 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import func, select
 
 from backend.main import create_app
-from backend.models import CampaignRow, JobRow, JobStatus, MeasurementRow, RobotRow, RunRow
+from backend.models import CampaignRow, JobRow, JobStatus, RunRow
 from backend.services.campaigns import load_measurements
 from backend.worker import queue
 from robocal.measure.camera import CameraIntrinsics
-from tests.backend.conftest import make_settings
+from tests.backend.conftest import make_settings, stored_state
 
 CAMERA = CameraIntrinsics(fx=700.0, fy=700.0, cx=320.0, cy=240.0, width=640, height=480)
 BOARD_JSON = json.dumps({"type": "chessboard", "cols": 9, "rows": 6, "square_mm": 40})
@@ -39,15 +38,7 @@ MB = 1_000_000
 
 
 # --- helpers -----------------------------------------------------------------------------
-def state(client) -> tuple:
-    """What a refusal must leave alone: row counts, every campaign row, everything under jobs/."""
-    with client.app.state.session_factory() as s:
-        counts = tuple(s.scalar(select(func.count()).select_from(t))
-                       for t in (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow))
-        rows = [(c.id, c.status, c.n_poses, c.has_orientation, c.units, c.meta)
-                for c in s.scalars(select(CampaignRow).order_by(CampaignRow.id))]
-    jobs = client.app.state.settings.data_dir / "jobs"
-    return counts, rows, sorted(str(p.relative_to(jobs)) for p in jobs.rglob("*")) if jobs.exists() else []
+state = stored_state
 
 
 def new_campaign(client, builtin: str, instrument: str) -> int:

@@ -16,23 +16,18 @@ import re
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import func, select
 
 from backend.api.security import same_origin, split_host
 from backend.core.config import Settings
 from backend.main import create_app
-from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 from backend.schemas.common import MAX_ID, ErrorBody
-from tests.backend.conftest import make_settings
+from tests.backend.conftest import make_settings, row_counts
 from tests.backend.test_campaigns_api import csv_text, ur5_poses
 
 EVIL = "http://evil.example"
 
 
-def counts(client: TestClient) -> dict[str, int]:
-    with client.app.state.session_factory() as s:
-        return {t.__tablename__: s.scalar(select(func.count()).select_from(t))
-                for t in (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow)}
+counts = row_counts
 
 
 @pytest.fixture
