@@ -4,7 +4,7 @@ whose size grows with the number of validation poses. Existing results are summa
 
 Revision ID: 9c41d6e2a5f7
 Revises: 5e9b2f17c803
-Create Date: 2026-12-15 09:10:00
+Create Date: 2026-12-14 23:00:00
 """
 
 from __future__ import annotations
