@@ -13,14 +13,28 @@ from typing import Any
 
 from fastapi import Request
 from fastapi.concurrency import run_in_threadpool
-from starlette.datastructures import FormData
+from pydantic import ValidationError
+from starlette.datastructures import FormData, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
 from robocal.io.measurements import parse_json
 
 from ..errors import BadInput, TooLarge
+from ..schemas.campaigns import CsvUploadOptions
 
 FIELD_PART_LIMIT = 64 * 1024  # bytes of one non-file form field
+
+#: the form fields that may go with a measurement CSV (besides its file part)
+CSV_FORM_FIELDS = tuple(CsvUploadOptions.model_fields)
+#: the multipart body of a measurement CSV (upload and preview), for the OpenAPI document
+CSV_FORM_SCHEMA = {"schema": {"type": "object", "additionalProperties": False, "required": ["file"], "properties": {
+    "file": {"type": "string", "format": "binary", "description": "measurement CSV (UTF-8)"},
+    "columns": {"type": "string", "description": "JSON column map (robocal ColumnMap.from_mapping)"},
+    "length_unit": {"type": "string", "default": "mm"}, "angle_unit": {"type": "string", "default": "deg"},
+    "joint_unit": {"type": "string", "description": "default: angle_unit"},
+    "delimiter": {"type": "string", "description": "',', ';' or 'tab'; default: sniffed from the header"},
+    "decimal": {"type": "string", "default": "."},
+    "format": {"type": "string", "enum": ["auto", "tracker-grid", "ipa-6d", "default"], "default": "auto"}}}}
 
 
 def too_large(limit: int) -> TooLarge:
@@ -85,3 +99,16 @@ def display_name(filename: str | None, default: str = "upload.csv") -> str:
     name = re.split(r"[\\/]", filename or "")[-1]
     name = re.sub(r"[^\w.\- ()]+", "_", name).strip()[:100]
     return name or default
+
+
+def csv_form(form: FormData) -> tuple[UploadFile, CsvUploadOptions]:
+    """The file part and the options of a measurement-CSV form; 422 naming the bad field."""
+    file = form.get("file")
+    if not isinstance(file, UploadFile):
+        raise BadInput("file: missing, expected the CSV as a file part named 'file'")
+    fields = {k: v for k, v in form.items() if k != "file" and v != ""}
+    try:
+        return file, CsvUploadOptions(**fields)
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}, got {e['input']!r}" for e in exc.errors())
+        raise BadInput(f"form field(s): {problems} (expected 'file' and some of {list(CSV_FORM_FIELDS)})") from None

@@ -33,3 +33,6 @@ class ErrorBody(BaseModel):
     detail: str = Field(description="what was expected and what arrived")
     errors: list[FieldError] | None = Field(
         default=None, description="on a 422 for a request that does not match its schema: each violation")
+    header: list[str] | None = Field(
+        default=None, description="on a 422 of a measurement preview: the CSV's header fields, when its header "
+                                  "line could be read (to choose a column map)")

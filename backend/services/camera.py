@@ -30,7 +30,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from robocal.io.archive import ExtractedZip, ZipLimits, extract_zip
-from robocal.io.csvtable import read_header_fields
+from robocal.io.csvtable import named_text, read_header_fields
 from robocal.measure.camera import (
     Board,
     CameraIntrinsics,
@@ -47,7 +47,7 @@ from ..schemas.camera import BoardIn, CameraRead, ImageList, ImageRead, ImageUpl
 from ..worker import queue
 from .campaigns import writable_campaign
 from .robots import load_robot_model
-from .uploads import POSE_ID_MAX, _NamedText
+from .uploads import POSE_ID_MAX
 
 #: file parts of an upload -> their fixed names in the staging / scratch directory
 FILE_PARTS = {"images": "images.zip", "joints": "joints.csv", "calibration_images": "calibration.zip",
@@ -189,8 +189,7 @@ def _joint_table(upload: ImageUpload, n_joints: int, joint_unit: str | None) -> 
                        "(columns image, q1..qN with units in the names, e.g. q1_deg, or joint_unit)")
     shown = upload.files["joints"]
     with open(upload.staging / FILE_PARTS["joints"], "rb") as raw:
-        text = _NamedText(raw, encoding="utf-8-sig", newline="")
-        text._display = shown  # type: ignore[attr-defined]
+        text = named_text(raw, shown)
         try:
             _, header = read_header_fields(text)   # bounded like every CSV line
             text.seek(0)

@@ -1,15 +1,13 @@
 /* Campaign page: header (close), 3D scatter of the measured points, the nominal model's error
-   (from runs), start-a-run form, CSV upload with a client-side preview and column map, and the
-   paginated point table. */
+   (from runs), start-a-run form, and the paginated point table. The CSV upload form, its column
+   map and its preview (asked of the server) are campaign-upload.js (window.CampaignUpload). */
 (function () {
   "use strict";
   const RC = window.RC;
+  const Upload = window.CampaignUpload;
   const { api, h, byId, fill, link, num, badge } = RC;
   const campaignId = Number(byId("page").dataset.campaignId);
   const SCATTER_MAX = 20000;
-  const PREVIEW_BYTES = 65536;
-  const PREVIEW_ROWS = 6;
-  const OPTIONAL_FIELDS = ["rx", "ry", "rz", "id", "weight", "cycle", "target"];
 
   let campaign = null;
   let robot = null;
@@ -17,7 +15,6 @@
   let campaigns = [];
   let runs = [];
   let offset = 0;
-  let preview = null;   // {header, rows, delimiter, truncated}
 
   // --- header ----------------------------------------------------------------------------
   function simulatedText(meta) {
@@ -25,7 +22,7 @@
     if (!s) return null;
     const inst = s.instrument || {};
     return `simulated: ${inst.kind || "tracker"}, ${inst.noise || "gaussian"} noise σ ${inst.position_sigma_mm} mm` +
-      (inst.rotation_sigma_rad ? ` / ${num(inst.rotation_sigma_rad * RC.RAD2DEG, 4)} deg` : "") +
+      (inst.rotation_sigma_deg ? ` / ${num(inst.rotation_sigma_deg, 4)} deg` : "") +
       `; parameter errors σ ${s.errors ? `${s.errors.length_mm} mm, ${s.errors.angle_deg} deg` : "?"}; seed ${s.seed}` +
       (s.poses ? `; ${s.poses}` : "");
   }
@@ -59,7 +56,7 @@
     try {
       campaign = await api(`/api/campaigns/${campaignId}/close`, { method: "POST" });
       renderHead();
-      renderUploadState();
+      Upload.renderState(campaign);
     } catch (e) {
       RC.showError("campaign-error", e, "Close");
     }
@@ -81,24 +78,7 @@
         RC.empty(box, campaign && campaign.status === "open" ? "No measurements yet: upload a CSV with the form above." : "This campaign holds no measurements.");
         return;
       }
-      const nj = page.items[0].q_deg.length;
-      const joints = (robot && robot.robot_file.joints) || [];
-      const cols = [
-        { label: "seq", num: true, render: (m) => m.seq },
-        { label: "pose id", render: (m) => h("code", {}, m.pose_id) },
-      ];
-      for (let j = 0; j < nj; j++) {
-        const unit = (joints[j] || {}).type === "prismatic" ? "mm" : "°";
-        cols.push({ label: `q${j + 1} (${unit})`, num: true, render: (m) => num(m.q_deg[j], 3) });
-      }
-      cols.push({ label: "x (mm)", num: true, render: (m) => num(m.x_mm, 3) },
-        { label: "y (mm)", num: true, render: (m) => num(m.y_mm, 3) },
-        { label: "z (mm)", num: true, render: (m) => num(m.z_mm, 3) });
-      if (campaign && campaign.has_orientation) {
-        cols.push({ label: "rotation", render: (m) => (m.rotation ? h("span", { title: `R (row-major): ${m.rotation.map((v) => v.toFixed(6)).join(" ")}` }, "R ✓") : "—") });
-      }
-      cols.push({ label: "weight", num: true, render: (m) => (m.weight === null ? "—" : RC.sig(m.weight, 4)) },
-        { label: "cycle", num: true, render: (m) => m.cycle }, { label: "target", num: true, render: (m) => m.target });
+      const cols = Upload.pointColumns(page.items[0].q_deg.length, robot, campaign && campaign.has_orientation);
       fill(box, RC.table(cols, page.items, { id: "points-table" }));
     } catch (e) {
       RC.showError(box, e, "GET measurements");
@@ -269,194 +249,18 @@
     form.dataset.ready = "1";
   }
 
-  // --- upload ---------------------------------------------------------------------------------
-  function renderUploadState() {
-    const form = byId("upload-form");
-    const sim = campaign.meta && campaign.meta.simulated;
-    if (campaign.status === "closed" || sim) {
-      form.hidden = true;
-      const why = sim
-        ? ["Simulated campaign: its simulation job fills and closes it, so uploads are refused. Create a new campaign for measured data."]
-        : ["Closed", campaign.closed_at ? [" on ", RC.date(campaign.closed_at)] : "", ": its measurements are immutable. Create a new campaign to add data."];
-      fill("upload-closed", h("p", { class: "state note", id: "upload-disabled" }, why));
-    } else {
-      form.hidden = false;
-      RC.clear("upload-closed");
-    }
-    // an open campaign is waiting for data: its upload form comes first
-    byId("upload-panel").style.order = form.hidden ? "" : "-1";
-  }
-
-  function splitCsvLine(line, sep) {
-    const out = [];
-    let cur = "";
-    let quoted = false;
-    for (let i = 0; i < line.length; i++) {
-      const ch = line[i];
-      if (quoted) {
-        if (ch === '"' && line[i + 1] === '"') { cur += '"'; i++; }
-        else if (ch === '"') quoted = false;
-        else cur += ch;
-      } else if (ch === '"') quoted = true;
-      else if (ch === sep) { out.push(cur.trim()); cur = ""; }
-      else cur += ch;
-    }
-    out.push(cur.trim());
-    return out;
-  }
-
-  function chosenDelimiter(firstLine) {
-    const d = byId("upload-delimiter").value;
-    if (d === "tab") return "\t";
-    if (d) return d;
-    const count = (s) => firstLine.split(s).length - 1;
-    return [",", ";", "\t"].reduce((best, s) => (count(s) > count(best) ? s : best), ",");   // as the server sniffs
-  }
-
-  async function readPreview() {
-    const file = byId("upload-file").files[0];
-    if (!file) { preview = null; renderPreview(); return; }
-    const text = (await file.slice(0, PREVIEW_BYTES).text()).replace(/^\ufeff/, "");
-    const lines = text.split(/\r?\n/);
-    if (file.size > PREVIEW_BYTES) lines.pop();   // a partial last line
-    const nonEmpty = lines.filter((l) => l.trim());
-    preview = { file, lines: nonEmpty, truncated: file.size > PREVIEW_BYTES };
-    renderPreview();
-  }
-
-  function parsedPreview() {
-    if (!preview || !preview.lines.length) return null;
-    const sep = chosenDelimiter(preview.lines[0]);
-    const header = splitCsvLine(preview.lines[0], sep);
-    const rows = preview.lines.slice(1, 1 + PREVIEW_ROWS).map((l) => splitCsvLine(l, sep));
-    return { sep, header, rows, more: preview.lines.length - 1 - rows.length };
-  }
-
-  function guess(header, field) {
-    const norm = header.map((x) => x.toLowerCase().replace(/[\s()[\]/]+/g, "_").replace(/_+$/, ""));
-    const find = (re) => { const i = norm.findIndex((x) => re.test(x)); return i < 0 ? "" : header[i]; };
-    if (field === "id") return find(/^(id|pose_?id|pose|point|name|step_order)$/);
-    if (["weight", "cycle", "target"].includes(field)) return find(new RegExp(`^${field}$`));
-    if (["x", "y", "z"].includes(field)) return find(new RegExp(`^(${field}|${field}_mm|${field}_m|pos_?${field}|meas(urement|ured)?_${field})$`));
-    if (["rx", "ry", "rz"].includes(field)) return find(new RegExp(`^(${field}|${field}_deg|${field}_rad|meas(urement|ured)?_${field})$`));
-    return "";
-  }
-
-  function guessJoints(header, n) {
-    const numbered = [];
-    header.forEach((name) => {
-      const m = name.toLowerCase().match(/^(?:q|j|joint|joint_|axis|a)(\d+)(?:_?(?:deg|rad))?$/);
-      if (m) numbered.push([Number(m[1]), name]);
-    });
-    numbered.sort((a, b) => a[0] - b[0]);
-    if (numbered.length >= n) return numbered.slice(0, n).map((x) => x[1]);
-    const named = header.filter((x) => /joint/i.test(x));
-    return named.length >= n ? named.slice(0, n) : [];
-  }
-
-  function renderMapping(p) {
-    const box = byId("upload-columns");
-    const n = robot ? robot.n_joints : 6;
-    const header = p ? p.header : [];
-    const prev = {};
-    box.querySelectorAll("select").forEach((s) => { prev[s.id] = s.value; });
-    const joints = guessJoints(header, n);
-    const sel = (id, label, value, required) => {
-      const s = h("select", { id, dataset: { field: id.replace(/^map-/, "") } });
-      RC.options(s, [["", required ? "— choose —" : "— none —"], ...header.map((c) => [c, c])],
-        header.includes(prev[id]) ? prev[id] : value);
-      s.addEventListener("change", renderPreview);
-      return h("label", { class: "f" }, label, s);
-    };
-    fill(box,
-      Array.from({ length: n }, (_, j) => sel(`map-q${j + 1}`, `q${j + 1} *`, joints[j] || "", true)),
-      ["x", "y", "z"].map((f) => sel(`map-${f}`, `${f} *`, guess(header, f), true)),
-      OPTIONAL_FIELDS.map((f) => sel(`map-${f}`, f, guess(header, f), false)),
-      h("label", { class: "f" }, "Euler order of rx ry rz", h("input", { id: "map-euler", type: "text", size: "5", placeholder: "XYZ", title: "scipy Euler sequence: uppercase = intrinsic, lowercase = extrinsic" })));
-  }
-
-  function columnMap() {
-    const n = robot ? robot.n_joints : 6;
-    const val = (f) => byId(`map-${f}`).value;
-    const map = { q: Array.from({ length: n }, (_, j) => val(`q${j + 1}`)), x: val("x"), y: val("y"), z: val("z") };
-    const missing = [...map.q.map((v, j) => (v ? null : `q${j + 1}`)), ...["x", "y", "z"].filter((f) => !map[f])].filter(Boolean);
-    if (missing.length) throw new Error(`column map: choose a column for ${missing.join(", ")}`);
-    const rot = ["rx", "ry", "rz"].filter((f) => val(f));
-    if (rot.length && rot.length !== 3) throw new Error(`column map: orientation needs all of rx, ry, rz or none, got ${rot.join(", ")}`);
-    for (const f of OPTIONAL_FIELDS) if (val(f)) map[f] = val(f);
-    const euler = byId("map-euler").value.trim();
-    if (euler) map.euler = euler;
-    return map;
-  }
-
-  function renderPreview() {
-    const box = byId("upload-preview");
-    const p = parsedPreview();
-    const mapping = byId("upload-map-columns").checked;
-    byId("upload-mapping").hidden = !mapping;
-    if (mapping) renderMapping(p);
-    if (!p) {
-      fill(box, h("p", { class: "hint" }, "Choose a file to preview its first rows (parsed here, in the browser, with the delimiter and decimal mark above)."));
-      return;
-    }
-    const used = new Map();
-    if (mapping) byId("upload-columns").querySelectorAll("select").forEach((s) => { if (s.value) used.set(s.value, s.dataset.field); });
-    const dec = byId("upload-decimal").value;
-    const numeric = (s) => s !== "" && Number.isFinite(Number(dec === "," ? s.replace(/\./g, "").replace(",", ".") : s));
-    const sepName = { ",": "comma", ";": "semicolon", "\t": "tab" }[p.sep];
-    const head = h("tr", {}, p.header.map((c) => h("th", { class: used.has(c) ? "mapped" : null },
-      c || h("span", { class: "muted" }, "(empty)"), used.has(c) ? h("div", { class: "small ok" }, `→ ${used.get(c)}`) : null)));
-    const rows = p.rows.map((r) => h("tr", {}, p.header.map((c, i) => {
-      const v = r[i] === undefined ? "" : r[i];
-      const bad = used.has(c) && !["id"].includes(used.get(c)) && !numeric(v);
-      return h("td", { class: bad ? "bad" : null, title: bad ? "not a number with this decimal mark" : null }, v);
-    })));
-    const widths = new Set(p.rows.map((r) => r.length));
-    fill(box,
-      h("p", { class: "hint" }, `Preview of ${preview.file.name} (${(preview.file.size / 1024).toFixed(1)} KiB): ${p.header.length} columns split on ${sepName}, first ${p.rows.length} data rows` +
-        (p.more > 0 || preview.truncated ? " of more" : "") + ". The server parses the whole file and names the line and column of any problem."),
-      widths.size > 1 || (p.rows[0] && p.rows[0].length !== p.header.length)
-        ? h("p", { class: "state note" }, `Rows have ${[...widths].join("/")} fields but the header has ${p.header.length}: check the delimiter.`) : null,
-      h("table", { class: "grid preview", id: "upload-preview-table" }, h("thead", {}, head), h("tbody", {}, rows)));
-  }
-
+  // --- upload (the form and its server-side preview: campaign-upload.js) ---------------------
   function setupUpload() {
-    renderUploadState();
-    const form = byId("upload-form");
-    byId("upload-file").addEventListener("change", readPreview);
-    for (const id of ["upload-delimiter", "upload-decimal", "upload-map-columns"]) byId(id).addEventListener("change", renderPreview);
-    byId("upload-map-columns").addEventListener("change", () => {
-      if (byId("upload-map-columns").checked) byId("upload-format").value = "default";
-    });
-    renderPreview();
-    form.addEventListener("submit", (ev) => {
-      ev.preventDefault();
-      RC.clear("upload-result");
-      RC.submitting(form, byId("upload-error"), async () => {
-        const file = byId("upload-file").files[0];
-        if (!file) throw new Error("file: choose a CSV file");
-        const fd = new FormData();
-        fd.append("file", file, file.name);
-        fd.append("length_unit", byId("upload-length-unit").value);
-        fd.append("angle_unit", byId("upload-angle-unit").value);
-        if (byId("upload-joint-unit").value) fd.append("joint_unit", byId("upload-joint-unit").value);
-        if (byId("upload-delimiter").value) fd.append("delimiter", byId("upload-delimiter").value);
-        fd.append("decimal", byId("upload-decimal").value);
-        if (byId("upload-map-columns").checked) {
-          fd.append("columns", JSON.stringify(columnMap()));
-          fd.append("format", "default");
-        } else {
-          fd.append("format", byId("upload-format").value);
-        }
-        const res = await api(`/api/campaigns/${campaignId}/measurements`, { method: "POST", form: fd });
+    Upload.renderState(campaign);
+    Upload.setup({
+      campaignId, robot,
+      onUploaded(res) {
         campaign = res.campaign;
-        fill("upload-result", h("p", { class: "state success", id: "upload-success" },
-          `Added ${res.added} pose(s) from ${file.name}; the campaign now holds ${campaign.n_poses}.`));
         renderHead();
         if (campaign.n_poses) { byId("run-submit").disabled = false; RC.clear("run-error"); }
         loadPage(0);
         renderScatter();
-      });
+      },
     });
   }
 
@@ -472,8 +276,9 @@
       return;
     }
     document.title = `${campaign.name} · robocal`;
+    // the scheme labels come from GET /api/schemes: wait for them before any run is named
     const [r, rs, cs, runList] = await Promise.allSettled([
-      api(`/api/robots/${campaign.robot_id}`), api("/api/robots"), api("/api/campaigns"), api("/api/runs")]);
+      api(`/api/robots/${campaign.robot_id}`), api("/api/robots"), api("/api/campaigns"), api("/api/runs"), RC.schemesReady]);
     robot = r.status === "fulfilled" ? r.value : null;
     robots = rs.status === "fulfilled" ? rs.value.items : (robot ? [robot] : []);
     campaigns = cs.status === "fulfilled" ? cs.value.items : [campaign];

@@ -14,8 +14,9 @@ as it is read, before the `csv` module sees it, so an 8 MB line is refused by it
 without being held whole. `\\r\\n`, `\\n` and a bare `\\r` each end a line, whatever newline mode
 a given text handle was opened with, and a row never spans lines: a quoted cell left open at
 the end of its line is an error naming that line (so the `csv` module's own, process-wide
-field limit is never what stops a cell). `read_csv_rows` and `read_header_fields` give the
-same bounded reading to callers that need rows or the header only.
+field limit is never what stops a cell). `read_csv_rows`, `read_header` and `read_header_fields`
+give the same bounded reading to callers that need rows or the header only; `named_text` makes
+a text view of an uploaded binary file that messages name by its display name.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import io
 import os
 import re
 from dataclasses import dataclass
-from typing import IO, Iterator, Union
+from typing import IO, Iterator, NamedTuple, Union
 
 import numpy as np
 
@@ -39,7 +40,8 @@ MAX_CELL_CHARS = 4_096
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 
-def _error(source: str, line: int, column: str | None, message: str) -> ValueError:
+def csv_error(source: str, line: int, column: str | None, message: str) -> ValueError:
+    """The ValueError of a CSV problem: "<source>: line L[, column 'C']: <message>"."""
     where = f"line {line}" + ("" if column is None else f", column {column!r}")
     return ValueError(f"{source}: {where}: {message}")
 
@@ -60,7 +62,7 @@ class CsvTable:
         try:
             return self.header.index(name)
         except ValueError:
-            raise _error(self.source, self.header_line, name,
+            raise csv_error(self.source, self.header_line, name,
                          f"missing column; the header has {list(self.header)}") from None
 
     def text(self, name: str) -> np.ndarray:
@@ -69,7 +71,7 @@ class CsvTable:
         out = np.array([r[i].strip() for r in self.rows], dtype=str)
         empty = np.nonzero(out == "")[0]
         if empty.size:
-            raise _error(self.source, self.lines[empty[0]], name, "empty cell: expected a value")
+            raise csv_error(self.source, self.lines[empty[0]], name, "empty cell: expected a value")
         return out
 
     def numbers(self, name: str) -> np.ndarray:
@@ -85,7 +87,7 @@ class CsvTable:
         bad = np.nonzero(~np.isfinite(values))[0]
         if bad.size:
             raw = self.rows[bad[0]][i].strip()
-            raise _error(self.source, self.lines[bad[0]], name, f"expected a finite number, got {raw!r}")
+            raise csv_error(self.source, self.lines[bad[0]], name, f"expected a finite number, got {raw!r}")
         return values
 
     def integers(self, name: str) -> np.ndarray:
@@ -94,7 +96,7 @@ class CsvTable:
         bad = np.nonzero(values != np.round(values))[0]
         if bad.size:
             raw = self.rows[bad[0]][self.index(name)].strip()
-            raise _error(self.source, self.lines[bad[0]], name, f"expected an integer, got {raw!r}")
+            raise csv_error(self.source, self.lines[bad[0]], name, f"expected an integer, got {raw!r}")
         return values.astype(int)
 
     def unique_ids(self, name: str) -> np.ndarray:
@@ -106,7 +108,7 @@ class CsvTable:
             lines = np.asarray(self.lines)
             parts = [f"{str(values[d])!r} on lines {', '.join(map(str, lines[inverse == d][:5]))}"
                      for d in dup[:5]]
-            raise _error(self.source, int(lines[inverse == dup[0]][1]), name,
+            raise csv_error(self.source, int(lines[inverse == dup[0]][1]), name,
                          f"duplicate pose ids: {'; '.join(parts)}" + (" ..." if dup.size > 5 else ""))
         return ids
 
@@ -118,14 +120,14 @@ class CsvTable:
                 raw = self.rows[k][i].strip()
                 break
         else:  # pragma: no cover - numpy and float() disagree
-            return _error(self.source, self.header_line, name, "could not convert column to numbers")
+            return csv_error(self.source, self.header_line, name, "could not convert column to numbers")
         line = self.lines[k]
         if raw == "":
-            return _error(self.source, line, name, "empty cell: expected a number")
+            return csv_error(self.source, line, name, "empty cell: expected a number")
         if self.decimal == "." and "," in raw and _is_float(raw.replace(",", ".")):
-            return _error(self.source, line, name,
+            return csv_error(self.source, line, name,
                           f"{raw!r} uses a decimal comma but decimal='.' was declared; pass decimal=','")
-        return _error(self.source, line, name, f"expected a number, got {raw!r}")
+        return csv_error(self.source, line, name, f"expected a number, got {raw!r}")
 
 
 def _is_float(text: str) -> bool:
@@ -184,7 +186,7 @@ def _parse(name: str, handle: IO[str], delimiter: str | None, decimal: str) -> C
     lines = ((n, text) for n, text in _lines(name, handle) if text.strip())
     first = next(lines, None)
     if first is None:
-        raise _error(name, 1, None, "empty file: expected a header line and data rows")
+        raise csv_error(name, 1, None, "empty file: expected a header line and data rows")
     header_line, raw = first
     delim = delimiter or _sniff(raw, decimal)
     header = tuple(h.strip() for h in _split(name, header_line, raw, delim))
@@ -195,11 +197,11 @@ def _parse(name: str, handle: IO[str], delimiter: str | None, decimal: str) -> C
         if len(row) != len(header):
             if not any(c.strip() for c in row):
                 continue
-            raise _error(name, n, None, f"expected {len(header)} fields as in the header, got {len(row)}")
+            raise csv_error(name, n, None, f"expected {len(header)} fields as in the header, got {len(row)}")
         rows.append(row)
         line_nos.append(n)
     if not rows:
-        raise _error(name, header_line, None, "header only: expected data rows after the header")
+        raise csv_error(name, header_line, None, "header only: expected data rows after the header")
     return CsvTable(name, header, rows, line_nos, header_line, decimal)
 
 
@@ -233,16 +235,57 @@ def read_header_fields(source: Source, *, delimiter: str | None = None,
     Raises:
         ValueError: an empty file, or the line is over the limits (naming the line).
     """
+    header = read_header(source, delimiter=delimiter, name=name)
+    return header.line, list(header.fields)
+
+
+class CsvHeader(NamedTuple):
+    """The header line of a CSV: its 1-based line, the delimiter splitting it, its stripped fields."""
+
+    line: int
+    delimiter: str
+    fields: tuple[str, ...]
+
+
+def read_header(source: Source, *, delimiter: str | None = None, decimal: str = ".",
+                name: str | None = None) -> CsvHeader:
+    """The first non-blank line of `source` and the delimiter `read_csv_table` would split it
+    with (given, or sniffed among `DELIMITERS` other than `decimal`); bounded like it. A
+    handle is left after that line.
+
+    Raises:
+        ValueError: an empty file, or the line is over the limits (naming the line).
+    """
     shown, handle, close = _open_text(source)
     shown = shown if name is None else name
     try:
         for n, text in _lines(shown, handle):
             if text.strip():
-                return n, [h.strip() for h in _split(shown, n, text, delimiter or _sniff(text, "."))]
+                delim = delimiter or _sniff(text, decimal)
+                return CsvHeader(n, delim, tuple(h.strip() for h in _split(shown, n, text, delim)))
     finally:
         if close:
             handle.close()
-    raise _error(shown, 1, None, "empty file: expected a header line and data rows")
+    raise csv_error(shown, 1, None, "empty file: expected a header line and data rows")
+
+
+class _NamedText(io.TextIOWrapper):
+    """A text view of a binary file whose `name` (used in every message) is a display name."""
+
+    def __init__(self, binary: IO[bytes], display_name: str) -> None:
+        super().__init__(binary, encoding="utf-8-sig", newline="")
+        self._display_name = display_name
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return self._display_name
+
+
+def named_text(binary: IO[bytes], display_name: str) -> io.TextIOWrapper:
+    """A UTF-8 text view (a BOM skipped, newlines untranslated) of the binary file `binary`,
+    whose `name` — the source every message names — is `display_name` (e.g. the client's
+    file name of an upload, never a path). `detach()` it to leave `binary` open."""
+    return _NamedText(binary, display_name)
 
 
 def _lines(name: str, handle: IO[str]) -> Iterator[tuple[int, str]]:
@@ -270,7 +313,7 @@ def _lines(name: str, handle: IO[str]) -> Iterator[tuple[int, str]]:
 
 
 def _too_long_line(name: str, line: int) -> ValueError:
-    return _error(name, line, None, f"the line is longer than {MAX_LINE_CHARS} characters; "
+    return csv_error(name, line, None, f"the line is longer than {MAX_LINE_CHARS} characters; "
                                     f"expected CSV rows of at most that length")
 
 
@@ -283,13 +326,13 @@ def _split(name: str, line: int, text: str, delimiter: str, header: tuple[str, .
             cells = text.split(delimiter) if text else []
     except csv.Error as exc:
         if "unexpected end of data" in str(exc):
-            raise _error(name, line, None, "a quoted cell is not closed on its line (a cell cannot span "
+            raise csv_error(name, line, None, "a quoted cell is not closed on its line (a cell cannot span "
                                            "lines)") from None
-        raise _error(name, line, None, f"malformed CSV quoting: {exc}") from None
+        raise csv_error(name, line, None, f"malformed CSV quoting: {exc}") from None
     for k, cell in enumerate(cells):
         if len(cell) > MAX_CELL_CHARS:
             column = header[k] if k < len(header) else None
-            raise _error(name, line, column, f"cell {k + 1} is longer than {MAX_CELL_CHARS} characters")
+            raise csv_error(name, line, column, f"cell {k + 1} is longer than {MAX_CELL_CHARS} characters")
     return cells
 
 
@@ -297,9 +340,9 @@ def _check_header(name: str, line: int, header: tuple[str, ...], delim: str, raw
     if len(header) == 1:
         others = [d for d in DELIMITERS if d != delim and d in raw]
         hint = f"is the delimiter {max(others, key=raw.count)!r}?" if others else "expected several columns"
-        raise _error(name, line, header[0], f"found 1 column (delimiter {delim!r}); {hint}")
+        raise csv_error(name, line, header[0], f"found 1 column (delimiter {delim!r}); {hint}")
     for k, h in enumerate(header):
         if not h:
-            raise _error(name, line, None, f"empty column name at position {k + 1}")
+            raise csv_error(name, line, None, f"empty column name at position {k + 1}")
         if header.index(h) != k:
-            raise _error(name, line, h, "column name appears more than once in the header")
+            raise csv_error(name, line, h, "column name appears more than once in the header")

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robocal.geometry import FRAME_EULER
-from robocal.io.csvtable import CsvTable, Source, _error, read_csv_table
+from robocal.io.csvtable import CsvTable, Source, csv_error, read_csv_table
 from robocal.measure.sets import MeasurementSet
 from robocal.units import angle_scale, length_scale
 
@@ -143,7 +143,7 @@ def read_measurements_csv(
     table = read_csv_table(source, delimiter=delimiter, decimal=decimal)
     cmap = _resolve_columns(table, columns)
     if n_joints is not None and len(cmap.q) != n_joints:
-        raise _error(table.source, table.header_line, None,
+        raise csv_error(table.source, table.header_line, None,
                      f"expected {n_joints} joint columns, got {len(cmap.q)} ({list(cmap.q)})")
     for col in cmap.names():
         table.index(col)
@@ -172,7 +172,7 @@ def _resolve_columns(table: CsvTable, columns: ColumnMap | Mapping[str, Any] | N
         return ColumnMap.from_mapping(columns)
     cmap = default_columns(table.header)
     if cmap is None:
-        raise _error(table.source, table.header_line, None,
+        raise csv_error(table.source, table.header_line, None,
                      f"no column map given and the header is not the default layout "
                      f"({DEFAULT_LAYOUT}); the header has {list(table.header)}")
     return cmap
@@ -182,7 +182,7 @@ def _weights(table: CsvTable, name: str) -> np.ndarray:
     w = table.numbers(name)
     bad = np.nonzero(w < 0)[0]
     if bad.size:
-        raise _error(table.source, table.lines[bad[0]], name, f"expected a weight >= 0, got {float(w[bad[0]])!r}")
+        raise csv_error(table.source, table.lines[bad[0]], name, f"expected a weight >= 0, got {float(w[bad[0]])!r}")
     return w
 
 
