@@ -22,7 +22,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from frontend import STATIC_DIR
 
 from .api.openapi import truthful_openapi
-from .api.routes import camera, campaigns, exports, health, jobs, pages, robots, runs, viewer
+from .api.routes import camera, campaigns, exports, health, jobs, pages, previews, robots, runs, viewer
 from .api.routing import method_not_allowed
 from .api.security import RequestGuard
 from .core.config import Settings
@@ -117,7 +117,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(OperationalError, _database_unavailable)
 
-    routers = [m.router for m in (health, robots, campaigns, camera, runs, jobs, exports, viewer, pages)]
+    routers = [m.router for m in (health, robots, campaigns, previews, camera, runs, jobs, exports, viewer, pages)]
     for router in routers:
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

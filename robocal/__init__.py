@@ -21,19 +21,21 @@ from .metrics import ErrorStats, error_stats, histogram, iso9283
 from .models.convert import to_dh, to_mcpc, to_mdh
 from .observability import Identifiability, analyze, observability_indices
 from .plan import plan_poses, sample_regular_joints
+from .report import RunResult, run_result
 from .robot import Convention, Joint, JointType, Robot
+from .schemes import SCHEME_NAMES, run_scheme
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Cancelled", "ColumnMap", "Convention", "ErrorStats", "IKResult", "Identifiability",
     "IdentificationResult", "Instrument", "Joint", "JointType", "MeasurementSet", "Robot",
-    "analyze", "builtin_robot_names", "bundled_dataset_path", "controller_table",
-    "controller_table_csv", "correct_targets", "d10", "error_stats", "forward_kinematics",
-    "histogram", "identification_jacobian", "identify", "inverse_kinematics", "iso9283",
-    "joint_jacobian", "link_frames", "load_dataset", "load_robot", "measure", "measure_exact",
-    "observability_indices", "perturb", "plan_poses", "read_measurements_csv", "read_robot_file",
-    "robot_from_dh_table", "sample_joints", "sample_regular_joints", "select_parameters", "t10",
-    "t10_from_model", "tcp_position", "to_dh", "to_mcpc", "to_mdh", "write_measurements_csv",
-    "write_robot_file",
+    "RunResult", "SCHEME_NAMES", "analyze", "builtin_robot_names", "bundled_dataset_path",
+    "controller_table", "controller_table_csv", "correct_targets", "d10", "error_stats",
+    "forward_kinematics", "histogram", "identification_jacobian", "identify", "inverse_kinematics",
+    "iso9283", "joint_jacobian", "link_frames", "load_dataset", "load_robot", "measure",
+    "measure_exact", "observability_indices", "perturb", "plan_poses", "read_measurements_csv",
+    "read_robot_file", "robot_from_dh_table", "run_result", "run_scheme", "sample_joints",
+    "sample_regular_joints", "select_parameters", "t10", "t10_from_model", "tcp_position", "to_dh",
+    "to_mcpc", "to_mdh", "write_measurements_csv", "write_robot_file",
 ]

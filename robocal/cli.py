@@ -21,11 +21,15 @@ import json
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .measure.sets import MeasurementSet
+from .schemes import SCHEME_NAMES
+
+if TYPE_CHECKING:
+    from .report import RunResultDict
 
 
 def _experiment(args: argparse.Namespace) -> dict[str, Any]:
@@ -108,9 +112,9 @@ def _load_data(path: str, args: argparse.Namespace, n_joints: int) -> Measuremen
                                  angle_unit=angle.strip(), n_joints=n_joints)
 
 
-def _identify(args: argparse.Namespace) -> dict[str, Any]:
+def _identify(args: argparse.Namespace) -> RunResultDict:
     from .library import load_robot
-    from .report import identification_report, run_scheme
+    from .report import run_result
     robot = load_robot(args.robot)
     if args.tool:
         x, y, z = (float(v) for v in args.tool.split(","))
@@ -124,35 +128,30 @@ def _identify(args: argparse.Namespace) -> dict[str, Any]:
         ident, valid = data.split(args.split, args.seed)
     else:
         ident, valid = data, None
-    model, result = run_scheme(robot, ident, args.scheme)
-    return identification_report(robot, args.scheme, model, result, valid, ident)
+    return run_result(robot, ident, valid, args.scheme).as_dict()
 
 
-def _print_identify(rep: dict[str, Any]) -> None:
-    print(f"{rep['robot']} — scheme {rep['scheme']}: fit RMS {rep['fit']['rms_mm']:.4f} mm "
+def _print_identify(rep: RunResultDict) -> None:
+    print(f"{rep['robot']} — scheme {rep['scheme']}: fit RMS {rep['fit']['rms_mm'] or float('nan'):.4f} mm "
           f"after {rep['fit']['iterations']} iterations")
     print(f"{'parameter':<14}{'nominal':>12}{'identified':>14}{'delta':>12}{'sigma':>11}  unit  status")
     for p in rep["parameters"]:
-        f = np.degrees(1.0) if p["unit"] == "rad" else 1.0
-        unit = "deg" if p["unit"] == "rad" else p["unit"]
-        d = (p["identified"] - p["nominal"]) * f
-        print(f"{p['name']:<14}{p['nominal'] * f:12.4f}{p['identified'] * f:14.5f}{d:12.5f}"
-              f"{p['sigma'] * f:11.5f}  {unit:<4}  {p['status']}")
+        print(f"{p['name']:<14}{p['nominal']:12.4f}{p['identified']:14.5f}{p['delta']:12.5f}"
+              f"{p['sigma']:11.5f}  {p['unit']:<4}  {p['status']}")
     ident = rep["identifiability"]
     print(f"identifiability: rank {ident['rank']} of {ident['n_parameters']}, "
-          f"O1 {ident['indices'].get('O1', 0):.4g}, condition {ident['indices'].get('condition_number', 0):.4g}")
+          f"O1 {ident['indices']['O1']:.4g}, condition {ident['indices']['condition_number'] or float('inf'):.4g}")
     for r in ident["redundant"]:
         print(f"  redundant: {r['text']}")
     for u in ident["unobservable"]:
         print(f"  unobservable: {u}")
-    if "validation" in rep:
-        v = rep["validation"]
+    v = rep["validation"]
+    if v is not None:
         print(f"validation on {v['n_poses']} poses, mm{'mean':>16}{'rms':>12}{'max':>12}{'p95':>12}")
         labels = {"before": "nominal, frames as given", "registered": "nominal, frames fitted",
                   "after": f"{rep['scheme']} calibrated"}
-        for k in ("before", "registered", "after"):
-            if k in v:
-                s = v[k]
+        for k, s in (("before", v["before"]), ("registered", v["registered"]), ("after", v["after"])):
+            if s is not None:
                 print(f"  {labels[k]:<26}" + "".join(f"{s[c]:12.4f}" for c in ("mean", "rms", "max", "p95")))
 
 
@@ -196,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     grp.add_argument("--validate", help="separate validation measurement file")
     grp.add_argument("--split", type=float, help="fraction of DATA used to identify; the rest validates")
     idt.add_argument("--seed", type=int, default=0, help="seed of --split")
-    idt.add_argument("--scheme", default="full", choices=["frames", "full", "d10", "t10", "target"])
+    idt.add_argument("--scheme", default="full", choices=list(SCHEME_NAMES))
     idt.add_argument("--format", default=None, help="auto (default), csv, tracker-grid, ipa-6d")
     idt.add_argument("--columns", default=None, help='JSON column map, e.g. {"q": ["j1",...], "x": "X", ...}')
     idt.add_argument("--units", default=None, help="LENGTH,ANGLE units of a csv file, e.g. mm,deg")

@@ -24,10 +24,12 @@ import csv
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, TypedDict
+from typing import Any, Literal
 
 import numpy as np
+from typing_extensions import TypedDict  # a service's schemas may declare it (pydantic, Python < 3.12)
 
+from .geometry import wrap_angle
 from .identify import IdentificationResult, identify
 from .ik import inverse_kinematics
 from .kinematics import forward_kinematics
@@ -35,6 +37,7 @@ from .measure.sets import MeasurementSet
 from .measure.virtual import measure_exact, sample_joints
 from .robot import Robot
 from .typing import ArrayLike, BoolArray, FloatArray
+from .units import from_edge, to_edge
 
 
 def d10(nominal: Robot, full: IdentificationResult, names: Sequence[str] | None = None) -> Robot:
@@ -120,22 +123,50 @@ def controller_joints(controller: Robot, T_command: ArrayLike, q_seed: ArrayLike
     return ik.q, ik.converged
 
 
-class ControllerRow(TypedDict):
-    """One row of `controller_table`: values in deg for angles, mm for lengths."""
+class ControllerRowDict(TypedDict):
+    """`ControllerRow.as_dict()`: the row as a controller screen (and every payload) shows
+    it, lengths in mm and angles in deg."""
 
     name: str
     nominal: float
     compensated: float
     delta: float
-    unit: str
+    unit: Literal["mm", "deg"]
+
+
+@dataclass(frozen=True)
+class ControllerRow:
+    """One row of the controller parameter table, in internal units (mm / rad, `unit`);
+    `delta` = compensated − nominal (angles wrapped to [−π, π))."""
+
+    name: str
+    nominal: float
+    compensated: float
+    delta: float
+    unit: Literal["mm", "rad"]
+
+    def as_dict(self) -> ControllerRowDict:
+        """The row in edge units: mm, and deg for angles (`robocal.units.to_edge`)."""
+        return {"name": self.name, "nominal": to_edge(self.nominal, self.unit),
+                "compensated": to_edge(self.compensated, self.unit), "delta": to_edge(self.delta, self.unit),
+                "unit": "deg" if self.unit == "rad" else "mm"}
+
+    @classmethod
+    def from_dict(cls, d: ControllerRowDict) -> ControllerRow:
+        """The row of `as_dict()` read back (mm / deg -> mm / rad)."""
+        unit: Literal["mm", "rad"] = "rad" if d["unit"] == "deg" else "mm"
+        return cls(name=d["name"], nominal=from_edge(d["nominal"], d["unit"]),
+                   compensated=from_edge(d["compensated"], d["unit"]), delta=from_edge(d["delta"], d["unit"]),
+                   unit=unit)
 
 
 def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | None = None
                      ) -> list[ControllerRow]:
     """Rows of the controller parameter table: name, nominal, compensated, delta, unit.
 
-    Angles are given in degrees and lengths in mm (what a controller screen shows).
-    Frames are included after the compensable parameters.
+    The compensable parameters (default `nominal.compensable`), then the frames, in
+    internal units; `ControllerRow.as_dict()` and `controller_table_csv` give them in mm and
+    deg (what a controller screen shows).
     """
     names = tuple(nominal.compensable if names is None else names)
     names = names + tuple(n for n in nominal.frame_parameter_names() if n not in names)
@@ -143,20 +174,19 @@ def controller_table(nominal: Robot, compensated: Robot, names: Sequence[str] | 
     for name in names:
         i = nominal.index(name)
         angle = nominal.param_quantities[i] == "angle"
-        f = 180.0 / np.pi if angle else 1.0
-        nom, comp = nominal.params[i], compensated.params[i]
-        delta = (comp - nom + np.pi) % (2 * np.pi) - np.pi if angle else comp - nom
-        rows.append({"name": name, "nominal": nom * f, "compensated": comp * f, "delta": delta * f,
-                     "unit": "deg" if angle else "mm"})
+        nom, comp = float(nominal.params[i]), float(compensated.params[i])
+        delta = float(wrap_angle(comp - nom)) if angle else comp - nom
+        rows.append(ControllerRow(name=name, nominal=nom, compensated=comp, delta=delta,
+                                  unit="rad" if angle else "mm"))
     return rows
 
 
 def controller_table_csv(rows: Sequence[ControllerRow]) -> str:
-    """The controller table as CSV text (header: name,nominal,compensated,delta,unit)."""
+    """The controller table as CSV text (header: name,nominal,compensated,delta,unit; mm / deg)."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=["name", "nominal", "compensated", "delta", "unit"],
                             lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in row.items()})
+        writer.writerow({k: (f"{v:.9g}" if isinstance(v, float) else v) for k, v in row.as_dict().items()})
     return buf.getvalue()

@@ -2,9 +2,11 @@
 
 The residuals and their analytic Jacobian are assembled in `robocal.residuals`.
 
-Steps: (1) register the instrument frame to the base (Kabsch) and solve the frames alone
-as a warm start; (2) identifiability at that start (scaled SVD, greedy choice of the
-fitted set; redundant/unobservable parameters stay fixed); (3) LM through
+Steps: (1) register the instrument frame to the base (Kabsch) and solve the frames alone on
+every pose — the frames-only identification, which is both the warm start and the
+"registered" model (nominal kinematics, frames fitted) a report compares against; (2)
+identifiability at that start (scaled SVD, greedy choice of the fitted set;
+redundant/unobservable parameters stay fixed); (3) LM through
 `scipy.optimize.least_squares` with the analytic Jacobian; (4) identifiability again at
 the estimate — a parameter that became (weakly) observable only because the estimate moved
 is not allowed to wander: if the fitted set lost rank there, the weak ones are fixed and the
@@ -21,9 +23,9 @@ import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
 from .geometry import wrap_angle
+from .measure.checks import check_campaign, declared_noise
 from .measure.sets import MeasurementSet
 from .observability import Identifiability, analyze
-from .measure.checks import check_campaign, declared_noise
 from .registration import lever_length, register_base
 from .residuals import Residuals
 from .robot import Convention, Robot
@@ -38,18 +40,6 @@ class Cancelled(Exception):
 
 
 ProgressCallback = Callable[[float, str], bool | None]
-
-
-class ParameterRow(TypedDict):
-    """One row of `IdentificationResult.parameter_table` (values in mm / rad)."""
-
-    name: str
-    nominal: float
-    identified: float
-    delta: float
-    sigma: float
-    unit: str
-    status: str
 
 
 class _SolveOptions(TypedDict):
@@ -76,6 +66,11 @@ class IdentificationResult:
         history: cost (½ Σ r²) per Jacobian evaluation, i.e. per accepted LM step.
         residuals: (N, 3 or 6) final residual per pose (mm, mm-equivalent).
         rms_mm: RMS of the final position residual norms.
+        registered: the frames-only identification on the same poses (the nominal
+            kinematics with the base and tool frames fitted, as
+            `identify(nominal, data, parameters="frames")` gives them, from the nominal
+            robot whatever `start` is) — step 1 of the solve; None when it was skipped
+            (`warm_start=False`, unless the selection is the frames).
     """
 
     robot: Robot
@@ -93,27 +88,12 @@ class IdentificationResult:
     converged: bool
     message: str
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    registered: Robot | None = None
 
     def delta(self) -> FloatArray:
         """(P,) identified − nominal (angles wrapped to [−π, π))."""
         d = self.robot.params - self.nominal.params
         return np.where(self.robot.is_angle(), wrap_angle(d), d)
-
-    def parameter_table(self) -> list[ParameterRow]:
-        """Rows name, nominal, identified, delta, sigma, unit, status for the selected set."""
-        idx = {n: i for i, n in enumerate(self.robot.param_names)}
-        fitted = set(self.fitted)
-        rows: list[ParameterRow] = []
-        d = self.delta()
-        for name in self.selected:
-            i = idx[name]
-            rows.append({
-                "name": name, "nominal": float(self.nominal.params[i]),
-                "identified": float(self.robot.params[i]), "delta": float(d[i]),
-                "sigma": float(self.sigma[i]), "unit": self.robot.param_units[i],
-                "status": "fitted" if name in fitted else "fixed",
-            })
-        return rows
 
 
 def select_parameters(robot: Robot, parameters: str | Sequence[str]) -> tuple[str, ...]:
@@ -220,7 +200,8 @@ def identify(
         rotation_weight: ρ, mm per rad for orientation rows (default: declared noise ratio, else 1000).
         loss: 'linear' (LM) or a robust loss of `least_squares` ('soft_l1', 'huber', 'cauchy').
         f_scale_mm: inlier scale of the robust loss.
-        warm_start: register the base (Kabsch) and fit the frames first.
+        warm_start: register the base (Kabsch) and fit the frames alone first, on every pose
+            (also `IdentificationResult.registered`).
         callback: `callback(fraction, message)`; returning False cancels (raises `Cancelled`).
         finite_differences: use central differences instead of the analytic Jacobian
             (a check on custom chains, and the benchmark's baseline; ~P times slower).
@@ -241,67 +222,102 @@ def identify(
     if rotation_weight is None:
         rotation_weight = declared_pos / declared_rot if declared_pos and declared_rot else DEFAULT_ROTATION_WEIGHT
     problem = Residuals(robot, data, rotation_weight, finite_differences)
-    x = (start or robot).params.copy()
-    is_angle = robot.is_angle()
     history: list[float] = []
     warnings: list[str] = []
     solve = _SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history)
 
     if callback is not None and callback(0.0, "registering frames") is False:
         raise Cancelled("identification cancelled")
-    if warm_start and any(n.startswith("base.") for n in selected) and robot.convention is not Convention.MCPC:
-        x, L = register_base(robot, data, x)
+    frames = robot.frame_parameter_names()
+    only_frames = start is None and set(selected) == set(frames)
+    registered: _Fit | None = None
+    if warm_start or only_frames:
+        # step 1, the frames alone on every pose from the nominal model: the "registered" model
+        # and the warm start; for the selection "frames" it is the answer
+        frame_warnings: list[str] = []
+        registered = _fit(robot, problem, data, selected if only_frames else frames, robot.params.copy(), noise_mm,
+                          solve, frame_warnings, register=warm_start,
+                          progress=(0.0, 0.95) if only_frames else (0.0, 0.2))
+        warnings += frame_warnings if only_frames else [f"frames-only fit: {w}" for w in frame_warnings]
+    if only_frames:
+        assert registered is not None
+        fit = registered
     else:
-        L = lever_length(robot, data, x)
-    scale = np.where(is_angle, 1.0 / L, 1.0)
-    if warm_start:
-        x = _warm_start_frames(robot, data, selected, x, scale, L, noise_mm, rotation_weight,
-                               finite_differences, solve)
+        x = (start or robot).params.copy()
+        L: float | None = None
+        selected_frames = tuple(n for n in selected if n in set(frames))
+        if registered is not None and start is None and set(frames) <= set(selected):
+            x, L = registered.x_solved, registered.L
+        elif warm_start and selected_frames:
+            # another start point, or only some frames selected: those frames alone first
+            warm = _fit(robot, problem, data, selected_frames, x, noise_mm, solve, [], register=True,
+                        progress=(0.1, 0.2))
+            x, L = warm.x_solved, warm.L
+        fit = _fit(robot, problem, data, selected, x, noise_mm, solve, warnings, register=False,
+                   progress=(0.2, 0.95), L=L)
 
-    info_start, at_estimate, x, res = _choose_and_solve(robot, problem, selected, x, scale, L, noise_mm,
-                                                        solve, warnings)
-    fit_idx = robot.indices(at_estimate.fitted) if res is not None else np.zeros(0, dtype=int)
-    sigma = _sigma(problem, x, fit_idx, scale, robot.n_params)
-    fit_angles = np.zeros(robot.n_params, dtype=bool)
-    fit_angles[fit_idx] = True
-    fit_angles &= is_angle
-    x[fit_angles] = _wrap_near(x, robot.params)[fit_angles]
-    final_fit = tuple(robot.param_names[i] for i in fit_idx)
+    sigma = _sigma(problem, fit.x_solved, fit.fit_idx, fit.scale, robot.n_params)
+    final_fit = tuple(robot.param_names[i] for i in fit.fit_idx)
+    x = fit.x
     pos = problem.state(x).T[:, :3, 3] - data.position
     if callback is not None:
         callback(1.0, "done")
+    model = robot.with_params(x)
     return IdentificationResult(
-        robot=robot.with_params(x), nominal=robot, selected=selected, fitted=final_fit,
+        robot=model, nominal=robot, selected=selected, fitted=final_fit,
         fixed=tuple(n for n in selected if n not in set(final_fit)), sigma=sigma,
-        identifiability=info_start, at_estimate=at_estimate, history=tuple(history),
+        identifiability=fit.info_start, at_estimate=fit.at_estimate, history=tuple(history),
         residuals=problem.residual(x), rms_mm=float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))),
-        n_iterations=len(history), converged=bool(res is not None and res.status > 0),
-        message=(res.message if res is not None else "nothing fitted"), warnings=tuple(warnings),
+        n_iterations=len(history), converged=bool(fit.solution is not None and fit.solution.status > 0),
+        message=(fit.solution.message if fit.solution is not None else "nothing fitted"), warnings=tuple(warnings),
+        registered=None if registered is None else (model if only_frames else robot.with_params(registered.x)),
     )
 
 
-def _warm_start_frames(robot: Robot, data: MeasurementSet, selected: tuple[str, ...], x: FloatArray,
-                       scale: FloatArray, L: float, noise_mm: float, rotation_weight: float,
-                       finite_differences: bool, solve: _SolveOptions) -> FloatArray:
-    """The frames alone, on at most 200 evenly spread poses: a start point, not an answer."""
-    frames = set(robot.frame_parameter_names())
-    frame_sel = [robot.index(n) for n in selected if n in frames]
-    if not frame_sel or len(frame_sel) == len(selected):
-        return x
-    sub = data.subset(np.unique(np.linspace(0, data.n_poses - 1, min(data.n_poses, 200)).astype(int)))
-    warm = Residuals(robot, sub, rotation_weight, finite_differences)
-    J0 = warm.jacobian(x, np.array(frame_sel))
-    info0 = analyze(J0, [robot.param_names[i] for i in frame_sel], robot.is_angle()[frame_sel],
-                    n_poses=sub.n_poses, length_scale_mm=L, noise_mm=noise_mm)
-    fit0 = robot.indices(info0.fitted)
-    if fit0.size == 0 or warm.rows * sub.n_poses <= fit0.size:
-        return x
-    x, _ = _solve(warm, x, fit0, scale, progress=(0.0, 0.2), tol=1e-6, **solve)
-    return x
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    """One identification of a parameter set: its analyses, the solution as solved
+    (`x_solved`, a start point for a larger set) and with the fitted angles wrapped near
+    the nominal values (`x`, the answer), the fitted columns, L and the column scale."""
+
+    info_start: Identifiability
+    at_estimate: Identifiability
+    x_solved: FloatArray
+    x: FloatArray
+    solution: OptimizeResult | None
+    fit_idx: IntArray
+    L: float
+    scale: FloatArray
+
+
+def _fit(robot: Robot, problem: Residuals, data: MeasurementSet, names: tuple[str, ...], x_start: FloatArray,
+         noise_mm: float, solve: _SolveOptions, warnings: list[str], *, register: bool,
+         progress: tuple[float, float], L: float | None = None) -> _Fit:
+    """Identify `names` from `x_start`: the base registered first (Kabsch) when `register`
+    and the set holds it, then `_choose_and_solve`; L from the registration, else given,
+    else the lever length at the start."""
+    x = x_start
+    if register and any(n.startswith("base.") for n in names) and robot.convention is not Convention.MCPC:
+        x, L = register_base(robot, data, x)
+    elif L is None:
+        L = lever_length(robot, data, x)
+    is_angle = robot.is_angle()
+    scale = np.where(is_angle, 1.0 / L, 1.0)
+    info_start, at_estimate, x, res = _choose_and_solve(robot, problem, names, x, scale, L, noise_mm, solve,
+                                                        warnings, progress)
+    fit_idx = robot.indices(at_estimate.fitted) if res is not None else np.zeros(0, dtype=int)
+    fit_angles = np.zeros(robot.n_params, dtype=bool)
+    fit_angles[fit_idx] = True
+    fit_angles &= is_angle
+    wrapped = x.copy()
+    wrapped[fit_angles] = _wrap_near(x, robot.params)[fit_angles]
+    return _Fit(info_start=info_start, at_estimate=at_estimate, x_solved=x, x=wrapped, solution=res,
+                fit_idx=fit_idx, L=L, scale=scale)
 
 
 def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...], x_start: FloatArray,
-                      scale: FloatArray, L: float, noise_mm: float, solve: _SolveOptions, warnings: list[str]
+                      scale: FloatArray, L: float, noise_mm: float, solve: _SolveOptions, warnings: list[str],
+                      progress: tuple[float, float] = (0.2, 0.95)
                       ) -> tuple[Identifiability, Identifiability, FloatArray, OptimizeResult | None]:
     """Identifiability at the start, LM on the identifiable set, identifiability at the
     estimate; parameters that lost observability there are fixed and the solve repeated.
@@ -325,7 +341,7 @@ def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...
         if problem.rows * problem.n_poses <= fit_idx.size:
             warnings.append(f"{problem.rows * problem.n_poses} equations for {fit_idx.size} parameters: nothing fitted")
             return info_start, info, x_start.copy(), None
-        x, res = _solve(problem, x_start, fit_idx, scale, progress=(0.2, 0.95), **solve)
+        x, res = _solve(problem, x_start, fit_idx, scale, progress=progress, **solve)
         fitted = list(info.fitted)
         at_est = analyze(problem.jacobian(x, fit_idx), fitted, is_angle[fit_idx], n_poses=problem.n_poses,
                          length_scale_mm=L, noise_mm=noise_mm, priority=[fitted.index(n) for n in order if n in fitted])

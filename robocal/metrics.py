@@ -1,7 +1,8 @@
 """Accuracy statistics: error summaries, histograms and ISO 9283 pose accuracy/repeatability.
 
-Lengths in mm, angles in rad. With e_k = p_measured,k − p_model,k (k = 1..N) and
-d_k = |e_k| the 3D position error ("PE = √(X² + Y² + Z²)", seed 002 §4):
+Lengths in mm, angles in rad (the `as_dict()` of ISO 9283 results gives the orientation
+terms in deg, through `robocal.units.to_edge`). With e_k = p_measured,k − p_model,k
+(k = 1..N) and d_k = |e_k| the 3D position error ("PE = √(X² + Y² + Z²)", seed 002 §4):
 
     mean = Σ d_k / N,   rms = √(Σ d_k² / N),   std = √(Σ (d_k − mean)² / N)  (population, ddof=0)
     max = max d_k,       p95 = 95th percentile of d_k (numpy linear interpolation)
@@ -34,11 +35,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from robocal.geometry import check_shape, rotation_error
+from robocal.kinematics import forward_kinematics
+from robocal.measure.sets import MeasurementSet
+from robocal.registration import register_base
+from robocal.robot import Robot
 from robocal.typing import ArrayLike, FloatArray, IntArray
+from robocal.units import to_edge
 
 __all__ = [
-    "ErrorStats", "Histogram", "Iso9283Point", "Iso9283Result", "common_histograms",
-    "error_stats", "histogram", "improvement", "iso9283", "orientation_stats", "position_errors",
+    "HISTOGRAM_BINS", "AxisHistograms", "ErrorStats", "Histogram", "Iso9283Point", "Iso9283Result",
+    "common_histograms", "commanded_poses", "error_histograms", "error_stats", "histogram", "improvement",
+    "iso9283", "iso9283_at_joints", "orientation_stats", "position_errors",
 ]
 
 
@@ -186,6 +193,36 @@ def common_histograms(errors_by_scheme: Mapping[str, ArrayLike], bins: int = 20,
     return {k: histogram(v, bins=bins, range=(lo, top)) for k, v in data.items()}
 
 
+HISTOGRAM_BINS = 20
+
+
+@dataclass(frozen=True, eq=False)
+class AxisHistograms:
+    """Histograms of several error sets on one set of edges (B+1,): counts (B,) per set."""
+
+    edges: FloatArray
+    counts: dict[str, IntArray]
+
+    def as_dict(self) -> dict[str, list[float] | list[int]]:
+        """`{"edges": [...], "<set>": [counts], …}` as plain lists (mm)."""
+        out: dict[str, list[float] | list[int]] = {"edges": [float(e) for e in self.edges]}
+        out.update({k: [int(c) for c in v] for k, v in self.counts.items()})
+        return out
+
+
+def error_histograms(errors: Mapping[str, ArrayLike], bins: int = HISTOGRAM_BINS) -> dict[str, AxisHistograms]:
+    """Histograms of (N, 3) error sets (mm) for overlaying: keys "norm" (|e| on 0 .. max) and
+    "x", "y", "z" (the signed components on −m .. m), each on edges shared by every set
+    (`common_histograms`)."""
+    arrays = {k: _points(f"errors[{k!r}]", e) for k, e in errors.items()}
+    out: dict[str, AxisHistograms] = {}
+    for key, axis in (("norm", None), ("x", 0), ("y", 1), ("z", 2)):
+        values = {k: (np.linalg.norm(e, axis=1) if axis is None else e[:, axis]) for k, e in arrays.items()}
+        hist = common_histograms(values, bins, signed=axis is not None)
+        out[key] = AxisHistograms(edges=next(iter(hist.values())).edges, counts={k: h.counts for k, h in hist.items()})
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Iso9283Point:
     """ISO 9283 results for one commanded point (mm).
@@ -218,8 +255,10 @@ class Iso9283Result:
     RP_max: float
 
     def as_dict(self) -> dict[str, object]:
-        """Plain Python data (lists and floats)."""
-        pts = [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
+        """Plain Python data (lists and floats): lengths in mm, the orientation terms
+        `AP_abc`, `RP_abc` in deg (`robocal.units.to_edge`)."""
+        pts = [{k: (to_edge(v, "rad").tolist() if k in ("AP_abc", "RP_abc") and v is not None
+                    else v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in asdict(p).items()} for p in self.points]
         return {"AP_max": self.AP_max, "RP_max": self.RP_max, "points": pts}
 
@@ -296,3 +335,57 @@ def iso9283(p_attained: ArrayLike, commanded: ArrayLike, target_ids: ArrayLike, 
             S_l=s_l, AP_abc=ap_abc, RP_abc=rp_abc))
     return Iso9283Result(points=tuple(results), AP_max=max(r.AP for r in results),
                          RP_max=max(r.RP for r in results))
+
+
+def commanded_poses(T_model: ArrayLike, target_ids: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """The commanded pose of each pose of cycle data: a model's TCP poses at the recorded
+    joints, averaged over the repeats of the same commanded point.
+
+    Args:
+        T_model: (N, 4, 4) the model's TCP poses at the recorded joints (mm).
+        target_ids: (N,) int, the commanded point of each pose.
+
+    Returns:
+        ((N, 3) commanded positions (mm): the mean over the point's poses, (N, 3, 3)
+        commanded rotations: their chordal mean).
+    """
+    T = check_shape("T_model", T_model, (4, 4))
+    ids = np.asarray(target_ids)
+    if T.ndim != 3 or ids.shape != (len(T),):
+        raise ValueError(f"expected T_model (N, 4, 4) and target_ids (N,), got {T.shape} and {ids.shape}")
+    position, rotation = np.empty((len(T), 3)), np.empty((len(T), 3, 3))
+    for t in np.unique(ids):
+        rows = ids == t
+        position[rows] = T[rows, :3, 3].mean(axis=0)
+        rotation[rows] = Rotation.from_matrix(T[rows, :3, :3]).mean().as_matrix()
+    return position, rotation
+
+
+def iso9283_at_joints(nominal: Robot, data: MeasurementSet, frames: Robot | None = None) -> Iso9283Result:
+    """ISO 9283 AP/RP of cycle data, the commanded poses being the nominal model at the
+    recorded joints (`commanded_poses`) in the instrument's frame.
+
+    Args:
+        nominal: the robot's nominal model.
+        data: poses with `cycle` and `target` (and `rotation` for the orientation terms).
+        frames: a model whose base and tool frames register the instrument to the robot
+            (a calibration on a campaign of the same set-up); None fits the base to these
+            poses themselves (Kabsch), which absorbs part of the kinematic error.
+
+    Raises:
+        ValueError: no cycle/target data, or what `iso9283` refuses.
+    """
+    if data.cycle is None or data.target is None:
+        raise ValueError("ISO 9283 needs 'cycle' and 'target' on every pose")
+    if frames is None:
+        params, _ = register_base(nominal, data)
+    else:
+        if frames.param_names != nominal.param_names:
+            raise ValueError(f"the frames come from a robot of another structure ({frames.name}) than {nominal.name}")
+        params = nominal.params.copy()
+        idx = nominal.indices(nominal.frame_parameter_names())
+        params[idx] = frames.params[idx]
+    commanded, R_cmd = commanded_poses(forward_kinematics(nominal.with_params(params), data.q), data.target)
+    rot = data.rotation is not None
+    return iso9283(data.position, commanded, data.target, cycles=data.cycle,
+                   R_attained=data.rotation if rot else None, R_commanded=R_cmd if rot else None)

@@ -225,6 +225,11 @@ class Robot:
         return tuple(j.type for j in self.joints)
 
     @property
+    def joint_units(self) -> tuple[str, ...]:
+        """Internal unit of each joint value: 'rad' (revolute) or 'mm' (prismatic)."""
+        return tuple("rad" if j.type is JointType.REVOLUTE else "mm" for j in self.joints)
+
+    @property
     def joint_limits(self) -> FloatArray:
         """(n_joints, 2) lower/upper limits (rad / mm)."""
         return np.array([[j.lower, j.upper] for j in self.joints])

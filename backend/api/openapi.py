@@ -4,8 +4,9 @@ FastAPI's generated document declares its own 422 body (`detail` as a list of er
 while this workbench answers every error with `ErrorBody` (`detail` as one sentence, and
 `errors` for schema violations). The guard in front of the routes (Host allow-list,
 same-origin writes) and the write token add answers no route declares. This module
-rewrites the generated document once: every error answer refers to `ErrorBody`, and each
-operation lists the statuses the guard, the token and the validation can give it.
+rewrites the generated document once: every error answer refers to `ErrorBody`, each
+operation lists the statuses the guard, the token and the validation can give it, and
+robocal's wire TypedDicts carry their wire names (`RunResultDict` is `RunResult`).
 """
 
 from __future__ import annotations
@@ -60,6 +61,32 @@ def _needs_token(dependant: Dependant) -> bool:
     return any(d.call is require_token or _needs_token(d) for d in dependant.dependencies)
 
 
+def _name_wire_schemas(doc: dict[str, Any]) -> None:
+    """robocal's wire TypedDicts (`RunResultDict`, `StatsDict`, …) named for what they are on
+    the wire (`RunResult`, `Stats`, …): the components renamed and every `$ref` to them."""
+    schemas = doc["components"]["schemas"]
+    renamed = {name: name[: -len("Dict")] for name in schemas if name.endswith("Dict")}
+    clash = sorted(set(renamed.values()) & (set(schemas) - set(renamed)))
+    assert not clash, f"a wire TypedDict would take the name of another schema: {clash}"
+    for old, new in renamed.items():
+        schemas[new] = schemas.pop(old)
+        if schemas[new].get("title") == old:
+            schemas[new]["title"] = new
+    refs = {f"#/components/schemas/{old}": f"#/components/schemas/{new}" for old, new in renamed.items()}
+
+    def rewrite(node: Any) -> None:
+        if isinstance(node, dict):
+            if isinstance(node.get("$ref"), str) and node["$ref"] in refs:
+                node["$ref"] = refs[node["$ref"]]
+            for value in node.values():
+                rewrite(value)
+        elif isinstance(node, list):
+            for value in node:
+                rewrite(value)
+
+    rewrite(doc)
+
+
 def _error(description: str) -> dict[str, Any]:
     return {"description": description, "content": {"application/json": {"schema": _ERROR_REF}}}
 
@@ -105,6 +132,7 @@ def truthful_openapi(app: FastAPI, routers: Sequence[APIRouter]) -> Callable[[],
                     responses.setdefault("422", _error(INVALID))
                 op["responses"] = dict(sorted(responses.items()))
         _add_links(doc.get("paths", {}))
+        _name_wire_schemas(doc)
         app.openapi_schema = doc
         return doc
 

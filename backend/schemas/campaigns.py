@@ -45,7 +45,23 @@ class CampaignList(BaseModel):
     count: int
 
 
-class UploadResult(BaseModel):
+class DetectedLayout(BaseModel):
+    """How an uploaded file was read (robocal.io.upload): the same fields in the upload's
+    answer and in its preview's."""
+
+    layout: Literal["tracker-grid", "ipa-6d", "default", "json"] = Field(
+        description="a shared dataset's layout (recognised from the header, or declared), the default "
+                    "layout / a column map, or a robocal JSON body")
+    layout_description: str = Field(
+        description="what the layout means for the stored values, e.g. 'position = x_t + x_dif (…)'")
+    delimiter: str | None = Field(description="what the CSV was split with (null for JSON)")
+    decimal: str | None = Field(description="the decimal mark read (null for JSON)")
+    header: list[str] = Field(description="the CSV's header fields as split (empty for JSON)")
+    units: dict[str, str] = Field(description="the file's units: length, angle, joint")
+    ids_generated: bool = Field(description="the file has no pose ids: the poses are numbered by their seq")
+
+
+class UploadResult(DetectedLayout):
     campaign: CampaignRead
     added: int = Field(description="poses added by this upload")
 
@@ -94,6 +110,16 @@ class MeasurementList(BaseModel):
     next_after_seq: int | None = Field(
         description="keyset cursor: pass it as `after_seq` for the next page (the seq of this page's last pose); "
                     "null when this page ends the campaign")
+
+
+class MeasurementPreview(DetectedLayout):
+    """What an upload of this CSV would store, stored nothing: the first poses as the point
+    table would list them (joints in deg, mm for prismatic joints; positions in mm)."""
+
+    n_poses: int = Field(description="poses in the file")
+    has_orientation: bool
+    rows: list[MeasurementRead] = Field(description="the first poses (at most 20), with the seq and pose ids "
+                                                    "the upload would give them now")
 
 
 class SimulatedInstrument(BaseModel):

@@ -1,24 +1,39 @@
 """Request/response schemas of identification runs (see `backend/API.md`, "Runs").
 
-Numbers inside `RunRead.result` are in mm and rad unless a row says otherwise (`unit`);
-the controller table is in mm / deg, as a controller screen shows it.
+`RunRead.result` is robocal's run result as it serialises it (`robocal.report.RunResultDict`:
+lengths in mm, angles in deg); the service stores and serves it, it does not re-shape it.
 """
 
 from __future__ import annotations
 
-from typing import Any, Literal, Mapping, get_args
+from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, Field
 
-from robocal.report import SCHEMES
+from robocal.report import ParameterRowDict, RunResultDict, StatsDict
+from robocal.report import RunResult as Result
+from robocal.schemes import SCHEME_NAMES
 
 from ..models import JobStatus, RunRow
 from .common import MAX_ID, REQUEST_CONFIG, RowId
 from .jobs import JobRead, UtcDatetime
 
-
 SchemeName = Literal["frames", "full", "d10", "t10", "target"]
-assert set(get_args(SchemeName)) == set(SCHEMES), "the API's scheme names are robocal.report.SCHEMES"
+assert get_args(SchemeName) == SCHEME_NAMES, "the API's scheme names are robocal.schemes.SCHEME_NAMES"
+
+
+class SchemeRead(BaseModel):
+    """A compensation scheme (robocal.schemes): the name runs take, a short label, a title."""
+
+    name: SchemeName
+    label: str
+    title: str
+    needs_compensable: bool = Field(description="needs the robot's controller-compensable parameters (D-10, T-10)")
+
+
+class SchemeList(BaseModel):
+    items: list[SchemeRead]
+    count: int
 
 
 class SplitSpec(BaseModel):
@@ -52,6 +67,10 @@ class RunCreate(BaseModel):
     options: RunOptions = Field(default_factory=RunOptions)
 
 
+VALIDATION_KEY = ("equal for runs validated on the same poses with the same nominal predictions — exactly "
+                  "the runs `GET /api/runs/compare` accepts together; null until the run succeeded")
+
+
 class RunRead(BaseModel):
     id: int
     robot_id: int
@@ -64,29 +83,30 @@ class RunRead(BaseModel):
     job_id: int | None
     created_at: UtcDatetime
     finished_at: UtcDatetime | None
-    result: dict[str, Any] | None
+    validation_key: str | None = Field(description=VALIDATION_KEY)
+    result: RunResultDict | None = Field(description="null until the job succeeded: robocal's run result "
+                                                     "(`RunResult` in the OpenAPI document), mm / deg")
 
     @classmethod
     def from_row(cls, run: RunRow) -> "RunRead":
-        """The run as the API shows it: status is its job's, the result only once succeeded."""
+        """The run as the API shows it: status is its job's, the result (as stored) only once succeeded."""
         status = run.job.status if run.job is not None else None
         split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
                  if run.split_fraction is not None else None)
+        result = run.result if status is JobStatus.SUCCEEDED else None
         return cls(id=run.id, robot_id=run.robot_id, campaign_id=run.campaign_id,
                    validation_campaign_id=run.validation_campaign_id, split=split, scheme=run.scheme,
                    options=dict(run.options or {}), status=status, job_id=run.job_id,
                    created_at=run.created_at, finished_at=run.finished_at,
-                   result=run.result if status is JobStatus.SUCCEEDED else None)
-
-
-Stats = dict[str, float | None]
+                   validation_key=None if result is None else _summary(run).validation_key,
+                   result=result)
 
 
 class ValidationSummary(BaseModel):
     n_poses: int = Field(description="validation poses")
-    before: Stats = Field(description="nominal model (mm)")
-    registered: Stats | None = Field(description="nominal kinematics with base and tool fitted (mm)")
-    after: Stats = Field(description="this scheme's model (mm)")
+    before: StatsDict = Field(description="nominal model (mm)")
+    registered: StatsDict | None = Field(description="nominal kinematics with base and tool fitted (mm)")
+    after: StatsDict = Field(description="this scheme's model (mm)")
 
 
 class FitSummary(BaseModel):
@@ -101,18 +121,34 @@ class ResultSummary(BaseModel):
 
     validation: ValidationSummary | None
     fit: FitSummary | None
-    parameters: list[dict[str, Any]] | None = Field(
-        default=None, description="the result's parameter table; only with `include_parameters=true`")
+    validation_key: str | None = Field(default=None, description=VALIDATION_KEY)
+    parameters: list[ParameterRowDict] | None = Field(
+        default=None, description="the result's parameter table (mm / deg, `unit`); only with "
+                                  "`include_parameters=true`")
 
     @classmethod
-    def of_result(cls, result: Mapping[str, Any]) -> "ResultSummary":
-        """The summary of a result of `RunRead.result`'s form."""
-        v, f = result.get("validation"), result.get("fit")
+    def of_result(cls, result: RunResultDict, validation_key: str | None) -> "ResultSummary":
+        """The summary of a stored result (`RunRead.result`'s form) and its validation key."""
+        v, f = result["validation"], result["fit"]
         return cls(validation=None if v is None else ValidationSummary(
-                       n_poses=v["n_poses"], before=v["before"], registered=v.get("registered"), after=v["after"]),
-                   fit=None if f is None else FitSummary(rms_mm=f["rms_mm"], iterations=f["iterations"],
-                                                         converged=f["converged"]),
-                   parameters=result.get("parameters"))
+                       n_poses=v["n_poses"], before=v["before"], registered=v["registered"], after=v["after"]),
+                   fit=FitSummary(rms_mm=f["rms_mm"], iterations=f["iterations"], converged=f["converged"]),
+                   validation_key=validation_key, parameters=result["parameters"])
+
+
+    @classmethod
+    def of(cls, result: Result) -> "ResultSummary":
+        """The summary written with a result."""
+        return cls.of_result(result.as_dict(), result.validation_key())
+
+
+def _summary(run: RunRow) -> ResultSummary:
+    """The summary of a run with a result: the stored one (written with the result), or for a
+    row stored without one, made from the result."""
+    if run.summary is not None:
+        return ResultSummary.model_validate(run.summary)
+    assert run.result is not None
+    return ResultSummary.of(Result.from_dict(run.result))  # type: ignore[arg-type]  # a stored RunResultDict
 
 
 class RunSummary(BaseModel):
@@ -130,27 +166,23 @@ class RunSummary(BaseModel):
     job_id: int | None
     created_at: UtcDatetime
     finished_at: UtcDatetime | None
+    validation_key: str | None = Field(description=VALIDATION_KEY)
     summary: ResultSummary | None = Field(description="null until the job succeeded")
 
     @classmethod
     def from_row(cls, run: RunRow, *, include_parameters: bool = False) -> "RunSummary":
-        """The run as a listing shows it, from its stored summary (a run stored without one,
-        by an earlier version, is summarised from its result)."""
+        """The run as a listing shows it, from its stored summary (the result is not read)."""
         status = run.job.status if run.job is not None else None
         split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
                  if run.split_fraction is not None else None)
-        summary = None
-        if status is JobStatus.SUCCEEDED:
-            if run.summary is not None:
-                summary = ResultSummary.model_validate(run.summary)
-            elif run.result is not None:
-                summary = ResultSummary.of_result(run.result)
+        summary = _summary(run) if status is JobStatus.SUCCEEDED and (run.summary or run.result) else None
         if summary is not None and not include_parameters:
             summary.parameters = None
         return cls(id=run.id, robot_id=run.robot_id, campaign_id=run.campaign_id,
                    validation_campaign_id=run.validation_campaign_id, split=split, scheme=run.scheme,
                    options=dict(run.options or {}), status=status, job_id=run.job_id,
-                   created_at=run.created_at, finished_at=run.finished_at, summary=summary)
+                   created_at=run.created_at, finished_at=run.finished_at,
+                   validation_key=None if summary is None else summary.validation_key, summary=summary)
 
 
 class RunCreated(BaseModel):
@@ -166,7 +198,7 @@ class RunList(BaseModel):
 class ComparedRun(BaseModel):
     id: int
     scheme: str
-    stats: dict[str, float | None]
+    stats: StatsDict = Field(description="this run's model on the validation poses (mm)")
 
 
 class RunComparison(BaseModel):
@@ -174,7 +206,9 @@ class RunComparison(BaseModel):
     carry `"before"` and one entry per run id (as a string); histogram edges are shared."""
 
     runs: list[ComparedRun]
-    before: dict[str, float | None]
+    validation_key: str = Field(description="the runs' common validation key")
+    before: StatsDict = Field(description="the nominal model on the validation poses (mm)")
     pose_ids: list[str]
-    errors_mm: dict[str, list[list[float]]]
-    histograms: dict[str, dict[str, list[float] | list[int]]]
+    errors_mm: dict[str, list[list[float]]] = Field(description="per series, measured − predicted per pose (mm)")
+    histograms: dict[str, dict[str, list[float] | list[int]]] = Field(
+        description='"norm", "x", "y", "z": {"edges": mm, "before": counts, "<run id>": counts}')

@@ -40,7 +40,7 @@ from ..models import CampaignRow, CampaignStatus, MeasurementRow
 from ..schemas.camera import BoardIn
 from ..worker.tasks import JobContext
 from .camera import CALIBRATION_DIR, FILE_PARTS, IMAGES_DIR, MIN_CALIBRATION_VIEWS
-from .campaigns import lock_open_campaign
+from .campaigns import edge_noise, lock_open_campaign
 from .robots import load_robot_model
 
 _BOARD = TypeAdapter(BoardIn)
@@ -230,7 +230,7 @@ def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any
             session.execute(insert(M.__table__), rows)
             meta["camera_import"] = {**meta["camera_import"], "imported_at": utcnow().isoformat(), "stored": n}
             # the PnP noise robocal declares (identify reads it from a MeasurementSet's meta)
-            noise = {k: data.meta[k] for k in ("position_sigma_mm", "rotation_sigma_rad") if k in data.meta}
+            noise = edge_noise({k: data.meta[k] for k in ("position_sigma_mm", "rotation_sigma_rad") if k in data.meta})
             meta.update(images=items, image_counts=counts, camera=camera, pose_noise=noise)
             done = session.execute(
                 update(table).where(table.c.id == campaign_id, table.c.status == CampaignStatus.OPEN, running)

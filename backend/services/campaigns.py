@@ -1,7 +1,9 @@
 """Campaigns: create, list, close, page through their measurements, load them as a
-MeasurementSet, ISO 9283. Uploading measurements lives in `uploads`.
+MeasurementSet. Uploading measurements lives in `uploads`, ISO 9283 in `iso9283`.
 
-Rows hold internal units (q rad / mm, positions mm).
+Rows hold internal units (q rad / mm, positions mm); pages show them in mm / deg
+(`robocal.units.to_edge`). A campaign's meta is shown as stored, so it stores edge units too
+(noise records: `rotation_sigma_deg`); `load_measurements` hands robocal mm / rad.
 """
 
 from __future__ import annotations
@@ -10,15 +12,11 @@ import json
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-from sqlalchemy import Text, cast, exists, func, or_, select, update
+from sqlalchemy import Text, cast, func, select, update
 from sqlalchemy.orm import Session
 
-from robocal.kinematics import forward_kinematics
 from robocal.measure.sets import MeasurementSet
-from robocal.metrics import iso9283
-from robocal.registration import register_base
-from robocal.robot import JointType, Robot
+from robocal.units import from_edge, to_edge
 
 from ..core.db import utcnow
 from ..errors import BadInput, Conflict, NotFound
@@ -28,7 +26,8 @@ from .robots import load_robot_model
 
 
 # --- campaigns -----------------------------------------------------------------------------
-def _row(session: Session, campaign_id: int) -> CampaignRow:
+def campaign_row(session: Session, campaign_id: int) -> CampaignRow:
+    """The campaign row (NotFound when there is none)."""
     row = session.get(CampaignRow, campaign_id)
     if row is None:
         raise NotFound(f"campaign {campaign_id} not found")
@@ -54,12 +53,12 @@ def list_campaigns(session: Session, *, robot_id: int | None = None) -> list[Cam
 
 
 def get_campaign(session: Session, *, campaign_id: int) -> CampaignRead:
-    return CampaignRead.model_validate(_row(session, campaign_id))
+    return CampaignRead.model_validate(campaign_row(session, campaign_id))
 
 
 def writable_campaign(session: Session, campaign_id: int, action: str = "upload to") -> CampaignRow:
     """The campaign, if a user may still change it. Raises NotFound or Conflict."""
-    row = _row(session, campaign_id)
+    row = campaign_row(session, campaign_id)
     if row.status is CampaignStatus.CLOSED:
         raise Conflict(f"campaign {campaign_id} is closed: cannot {action} it; create a new campaign")
     sim = row.meta.get("simulated")
@@ -101,10 +100,6 @@ def close_campaign(session: Session, *, campaign_id: int) -> CampaignRead:
 
 
 # --- reading measurements back -------------------------------------------------------------
-def _deg_mask(robot: Robot) -> np.ndarray:
-    return np.array([t is JointType.REVOLUTE for t in robot.joint_types])
-
-
 def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, limit: int = 100,
                       after_seq: int | None = None) -> MeasurementList:
     """One page of poses in seq order; q in deg (mm for prismatic joints), positions in mm.
@@ -115,10 +110,10 @@ def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, li
     campaign's seq values are 0 … n − 1 (checked in the same statement as the pose count:
     uploads keep them so), otherwise a plain OFFSET along that index.
     """
-    campaign = _row(session, campaign_id)
+    campaign = campaign_row(session, campaign_id)
     if after_seq is not None and offset:
         raise BadInput(f"expected either offset or after_seq, got offset={offset} and after_seq={after_seq}")
-    revolute = _deg_mask(load_robot_model(session, campaign.robot_id))
+    units = load_robot_model(session, campaign.robot_id).joint_units
     M = MeasurementRow
     stmt = (select(M.seq, M.pose_id, M.q, M.x, M.y, M.z, M.rotation, M.weight, M.cycle, M.target)
             .where(M.campaign_id == campaign_id).order_by(M.seq).limit(limit + 1))
@@ -132,8 +127,7 @@ def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, li
     rows = session.execute(stmt).all()
     more = len(rows) > limit
     rows = rows[:limit]
-    q = np.array([r.q for r in rows], dtype=float).reshape(len(rows), revolute.size)
-    q_deg = np.where(revolute, np.degrees(q), q).tolist()
+    q_deg = to_edge(np.array([r.q for r in rows], dtype=float).reshape(len(rows), len(units)), units).tolist()
     items = [MeasurementRead(pose_id=r.pose_id, seq=r.seq, x_mm=r.x, y_mm=r.y, z_mm=r.z, rotation=r.rotation,
                              q_deg=q_deg[k], weight=r.weight, cycle=r.cycle, target=r.target)
              for k, r in enumerate(rows)]
@@ -150,7 +144,7 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
     Raises:
         NotFound: unknown campaign. BadInput: the campaign has no poses.
     """
-    campaign = _row(session, campaign_id)
+    campaign = campaign_row(session, campaign_id)
     M = MeasurementRow
     rows = session.execute(select(M.pose_id, M.q, M.x, M.y, M.z, M.rotation, M.weight, M.cycle, M.target)
                            .where(M.campaign_id == campaign_id).order_by(M.seq)).all()
@@ -164,13 +158,30 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
     meta: dict[str, Any] = {"source": f"campaign {campaign_id}", "campaign_id": campaign_id,
                             "campaign": campaign.name, "instrument": campaign.instrument.value}
     sim = campaign.meta.get("simulated")
-    if sim:
-        meta["instrument"] = dict(sim["instrument"])  # kind, noise, σ: robocal.measure.checks.declared_noise
+    if sim:  # kind, noise, σ: robocal.measure.checks.declared_noise reads them in mm / rad
+        meta["instrument"] = internal_noise(sim["instrument"])
     # a camera import records the PnP noise robocal estimated for its poses
-    meta.update(campaign.meta.get("pose_noise") or {})
+    meta.update(internal_noise(campaign.meta.get("pose_noise") or {}))
     return MeasurementSet(q=np.array(q, dtype=float), position=np.column_stack([x, y, z]).astype(float),
                           rotation=rot, ids=np.array(pose_id), weights=w, cycle=whole(cycle),
                           target=whole(target), meta=meta)
+
+
+def internal_noise(record: dict[str, Any]) -> dict[str, Any]:
+    """A stored noise record (mm / deg, as the campaign's meta shows it) as robocal reads it:
+    `rotation_sigma_deg` becomes `rotation_sigma_rad`."""
+    out = {k: v for k, v in record.items() if k != "rotation_sigma_deg"}
+    if record.get("rotation_sigma_deg") is not None:
+        out["rotation_sigma_rad"] = from_edge(float(record["rotation_sigma_deg"]), "deg")
+    return out
+
+
+def edge_noise(record: dict[str, Any]) -> dict[str, Any]:
+    """A noise record of robocal (mm / rad) as a campaign's meta stores and shows it (mm / deg)."""
+    out = {k: v for k, v in record.items() if k != "rotation_sigma_rad"}
+    if record.get("rotation_sigma_rad") is not None:
+        out["rotation_sigma_deg"] = to_edge(float(record["rotation_sigma_rad"]), "rad")
+    return out
 
 
 def _json_values(texts: tuple[str | None, ...]) -> list[Any]:
@@ -178,7 +189,7 @@ def _json_values(texts: tuple[str | None, ...]) -> list[Any]:
     return json.loads("[" + ",".join(t or "null" for t in texts) + "]")
 
 
-def _cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSet:
+def cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSet:
     """What ISO 9283 uses of the campaign's poses (seq order): joints, positions, rotations,
     weights, cycle and target; the JSON columns come as text and are decoded at once, not
     row by row. Raises BadInput when the campaign has no poses."""
@@ -196,63 +207,3 @@ def _cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementS
         rotation=None if any(r is None for r in rot) else np.array(rot, dtype=float).reshape(n, 3, 3),
         weights=None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight]),
         cycle=whole(cycle), target=whole(target), meta={"campaign_id": campaign.id})
-
-
-def iso9283_report(session: Session, *, campaign_id: int, frame_run_id: int | None = None) -> dict[str, Any]:
-    """ISO 9283 pose accuracy AP and repeatability RP per commanded point (mm; rad for the
-    orientation terms), from a campaign with `cycle` and `target` columns.
-
-    The commanded pose of a point is the nominal model at the recorded joints of its
-    repeats (averaged), expressed in the tracker frame by the base and tool frames of
-    `frame_run_id` (a run on a campaign of the same set-up, which registers the tracker to
-    the robot over the whole workspace). Without it the base is fitted to these few points
-    themselves, which absorbs most of the kinematic error: AP then understates the
-    absolute error, and the answer says so.
-
-    Raises:
-        NotFound, BadInput (no cycle data; a point measured only once; a frame run of
-        another robot or without a result).
-    """
-    campaign = _row(session, campaign_id)
-    M = MeasurementRow
-    no_cycle = BadInput(f"campaign {campaign_id} has no cycle data: ISO 9283 needs 'cycle' and 'target' "
-                        f"columns on every pose")
-    # one lookup along the campaign's rows (the first pose without them answers), no row loaded
-    if session.scalar(select(exists().where(M.campaign_id == campaign_id, or_(M.cycle.is_(None), M.target.is_(None))))):
-        raise no_cycle
-    data = _cycle_measurements(session, campaign)
-    if data.cycle is None or data.target is None:  # an upload without them arrived meanwhile
-        raise no_cycle
-    robot = load_robot_model(session, campaign.robot_id)
-    if frame_run_id is not None:
-        from .runs import calibrated_model, finished_run
-
-        run = finished_run(session, run_id=frame_run_id)
-        if run.robot_id != campaign.robot_id:
-            raise BadInput(f"run {frame_run_id} is of robot {run.robot_id}, the campaign of robot {campaign.robot_id}")
-        frames = robot.frame_parameter_names()
-        calibrated = calibrated_model(robot, run.result["parameters"])
-        idx = robot.indices(frames)
-        params = robot.params.copy()
-        params[idx] = calibrated.params[idx]
-        commanded_note = f"nominal model at the recorded joints, in the frames registered by run {frame_run_id}"
-    else:
-        params, _ = register_base(robot, data)
-        commanded_note = ("nominal model at the recorded joints, base fitted to these points themselves: "
-                          "AP understates the absolute error (give frame_run_id)")
-    T = forward_kinematics(robot.with_params(params), data.q)
-    commanded, R_cmd = np.empty((data.n_poses, 3)), np.empty((data.n_poses, 3, 3))
-    for t in np.unique(data.target):
-        rows = data.target == t
-        commanded[rows] = T[rows, :3, 3].mean(axis=0)
-        R_cmd[rows] = Rotation.from_matrix(T[rows, :3, :3]).mean().as_matrix()
-    rot = data.rotation is not None
-    try:
-        result = iso9283(data.position, commanded, data.target, cycles=data.cycle,
-                         R_attained=data.rotation if rot else None, R_commanded=R_cmd if rot else None)
-    except ValueError as exc:
-        raise BadInput(f"campaign {campaign_id}: {exc}") from None
-    out = result.as_dict()
-    out.update(campaign_id=campaign_id, units={"length": "mm", "angle": "rad"}, commanded=commanded_note,
-               frame_run_id=frame_run_id)
-    return out

@@ -10,7 +10,6 @@ robot is left alone (a second start adds nothing).
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict
 
 import numpy as np
@@ -22,11 +21,14 @@ from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import Instrument, measure, perturb
 from robocal.plan import plan_poses, sample_regular_joints
+from robocal.units import from_edge
 
 from ..core.config import Settings
 from ..core.db import utcnow
-from ..models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, MeasurementRow, RobotRow
+from ..models import CampaignRow, CampaignStatus, MeasurementRow, RobotRow
+from ..models import Instrument as InstrumentKind
 from ..schemas.runs import RunCreate
+from .campaigns import edge_noise
 from .runs import add_run
 
 SEED = 0
@@ -34,7 +36,7 @@ TOOL_Z_MM = 100.0
 N_IDENTIFICATION, N_VALIDATION = 50, 25
 ERRORS = {"length_mm": 0.5, "angle_deg": 0.03}
 INSTRUMENT = Instrument(kind="tracker", noise="gaussian", position_sigma_mm=0.02, rotation_sigma_rad=0.0)
-SCHEMES = ("full", "d10", "t10")
+DEMO_SCHEMES = ("full", "d10", "t10")
 
 
 def seed_demo_if_empty(factory: sessionmaker[Session], settings: Settings) -> list[int]:
@@ -60,7 +62,7 @@ def _seed(session: Session, settings: Settings) -> list[int]:
     session.flush()
     robot.lineage_id = robot.id
     rng = np.random.default_rng(SEED)
-    true = perturb(nominal, (ERRORS["length_mm"], math.radians(ERRORS["angle_deg"])), rng)
+    true = perturb(nominal, (ERRORS["length_mm"], from_edge(ERRORS["angle_deg"], "deg")), rng)
     q_ident = plan_poses(nominal, N_IDENTIFICATION, seed=SEED).q
     q_valid = sample_regular_joints(nominal, N_VALIDATION, rng)
     ident = measure(true, q_ident, INSTRUMENT, rng, ids=[f"P{i + 1:03d}" for i in range(N_IDENTIFICATION)])
@@ -71,13 +73,13 @@ def _seed(session: Session, settings: Settings) -> list[int]:
                          valid, "uniform regular poses, not used for identification")
     return [add_run(session, settings=settings,
                     body=RunCreate(robot_id=robot.id, campaign_id=ident_id, validation_campaign_id=valid_id,
-                                   scheme=scheme))[0].id for scheme in SCHEMES]
+                                   scheme=scheme))[0].id for scheme in DEMO_SCHEMES]
 
 
 def _campaign(session: Session, robot_id: int, name: str, data: MeasurementSet, poses: str) -> int:
     """A closed simulated campaign holding `data` (internal units)."""
     now = utcnow()
-    sim = {"instrument": asdict(INSTRUMENT), "errors": dict(ERRORS), "seed": SEED, "n_poses": data.n_poses,
+    sim = {"instrument": edge_noise(asdict(INSTRUMENT)), "errors": dict(ERRORS), "seed": SEED, "n_poses": data.n_poses,
            "poses": poses, "demo": True, "job_id": None}
     row = CampaignRow(name=name, robot_id=robot_id, instrument=InstrumentKind.SIMULATED,
                       frame_notes="virtual laser tracker; the true robot is the nominal one with Gaussian errors",

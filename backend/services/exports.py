@@ -2,7 +2,8 @@
 controller-table CSV, and compensated targets (corrected commands for target poses,
 for a controller running the nominal model, found by IK on the calibrated model).
 
-Every export reads the stored run result; a run without one is refused (409).
+Every export reads the stored run result (its calibrated robot file and controller table,
+`robocal.report.RunResult`); a run without one is refused (409).
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from robocal.compensate import controller_table_csv, correct_targets
 from robocal.geometry import frame_from_xyz_rxyz, xyz_rxyz_from_frame
 from robocal.ik import inverse_kinematics
 from robocal.io.csvtable import read_csv_rows
-from robocal.io.robot_file import robot_to_dict
 from robocal.kinematics import forward_kinematics
 from robocal.plan import sample_regular_joints
 from robocal.robot import Robot
@@ -27,30 +27,28 @@ from robocal.units import angle_scale, length_scale
 
 from ..core.config import Settings
 from ..errors import BadInput, TooLarge
-from ..models import RunRow
 from .robots import load_robot_model
-from .runs import calibrated_model, finished_run
+from .runs import finished_result
 
 TARGET_COLUMNS = ("id", "x", "y", "z", "rx", "ry", "rz")
 MAX_TARGETS = 2_000   # IK runs in the request (4 starts per target): keep it bounded
 
 
-def _calibrated(session: Session, run_id: int) -> tuple[RunRow, Robot, Robot]:
-    run = finished_run(session, run_id=run_id)
-    nominal = load_robot_model(session, run.robot_id)
-    return run, nominal, calibrated_model(nominal, run.result["parameters"])
-
-
 def export_robot_file(session: Session, *, run_id: int) -> dict[str, Any]:
-    """The calibrated robot file (mm / deg) of a succeeded run."""
-    run, _, model = _calibrated(session, run_id)
-    meta = {**model.meta, "calibration": {"run_id": run.id, "scheme": run.scheme, "robot_id": run.robot_id}}
-    return robot_to_dict(model.replace(meta=meta))
+    """The calibrated robot file (mm / deg) of a succeeded run, as its result holds it, with
+    the run and robot ids in `meta.calibration`."""
+    run, result = finished_result(session, run_id=run_id)
+    out = dict(result.calibrated_robot_file)
+    meta = dict(out.get("meta") or {})
+    meta["calibration"] = {**meta.get("calibration", {}), "run_id": run.id, "scheme": run.scheme,
+                           "robot_id": run.robot_id}
+    out["meta"] = meta
+    return out
 
 
 def export_controller_table(session: Session, *, run_id: int) -> str:
     """The controller table CSV (name,nominal,compensated,delta,unit; mm / deg)."""
-    return controller_table_csv(finished_run(session, run_id=run_id).result["controller_table"])
+    return controller_table_csv(finished_result(session, run_id=run_id)[1].controller_table)
 
 
 def compensated_targets(session: Session, *, settings: Settings, run_id: int, file: BinaryIO,
@@ -64,7 +62,8 @@ def compensated_targets(session: Session, *, settings: Settings, run_id: int, fi
     on the calibrated model are found by IK; the command is the nominal FK there. Answer:
     CSV `id,x,y,z,rx,ry,rz,converged` in the same units.
     """
-    run, nominal, model = _calibrated(session, run_id)
+    run, result = finished_result(session, run_id=run_id)
+    nominal, model = load_robot_model(session, run.robot_id), result.calibrated_robot()
     content = file.read(settings.upload_limit_bytes + 1)
     if len(content) > settings.upload_limit_bytes:
         raise TooLarge(f"file: larger than the {settings.upload_limit_mb:g} MB upload limit")

@@ -8,7 +8,6 @@ points at exactly the description it was computed with.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from sqlalchemy import func, select
@@ -17,24 +16,23 @@ from sqlalchemy.orm import Session
 from robocal.io.robot_file import robot_from_dh_table, robot_from_dict, robot_to_dict
 from robocal.library import builtin_robot_names, load_robot
 from robocal.robot import Joint, JointType, Robot
-from robocal.units import angle_scale, length_scale
+from robocal.units import angle_scale, from_edge, length_scale, to_edge
 
 from ..core.db import utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, RobotRow
 from ..schemas.robots import DhTable, FrameMmDeg, ParameterValue, RobotCreate, RobotRead
 
-DEG = math.pi / 180.0
-
 
 # --- robocal <-> rows -------------------------------------------------------------------
 def robot_read(row: RobotRow) -> RobotRead:
     """The API view of a robot row (parameters and limits in mm / deg)."""
     robot = _model(row)
-    parameters = [ParameterValue(name=nm, value=v / DEG if q == "angle" else v, unit="deg" if q == "angle" else "mm")
-                  for nm, q, v in zip(robot.param_names, robot.param_quantities, robot.params.tolist())]
-    limits = [(j.lower / DEG, j.upper / DEG) if j.type is JointType.REVOLUTE else (j.lower, j.upper)
-              for j in robot.joints]
+    values = to_edge(robot.params, robot.param_units).tolist()
+    parameters = [ParameterValue(name=nm, value=v, unit="deg" if u == "rad" else "mm")
+                  for nm, u, v in zip(robot.param_names, robot.param_units, values, strict=True)]
+    lo, hi = (to_edge(robot.joint_limits[:, k], robot.joint_units).tolist() for k in (0, 1))
+    limits = list(zip(lo, hi, strict=True))
     return RobotRead(id=row.id, lineage_id=row.lineage_id or row.id, version=row.version, name=row.name,
                      convention=row.convention, n_joints=row.n_joints, locked=row.locked, source=row.source,
                      created_at=row.created_at, robot_file=row.spec, parameters=parameters,
@@ -64,7 +62,7 @@ def _from_builtin(name: str, display: str | None, tool: FrameMmDeg | None) -> Ro
     robot = load_robot(key)
     if tool is not None:
         t = tool.model_dump()
-        robot = robot.with_frames(tool={k: v * (DEG if k.startswith("r") else 1.0) for k, v in t.items()})
+        robot = robot.with_frames(tool={k: from_edge(v, "deg" if k.startswith("r") else "mm") for k, v in t.items()})
     if display:
         robot = robot.replace(name=display)
     return robot

@@ -1,26 +1,26 @@
 """Identification runs: create (validate, lock the robot, enqueue), execute (in a solver
 process), read and compare. The exports of a finished run live in `exports`.
 
-A run's result is computed by the library (`robocal.report`) and written once, keyed by
-the run and its job: a re-run of the same job overwrites the same row.
+A run's result is built by the library (`robocal.report.run_result`) and stored as it
+serialises it (`RunResult.as_dict()`), written once, keyed by the run and its job: a re-run
+of the same job overwrites the same row. Readers take it back with `stored_result`.
 """
 
 from __future__ import annotations
 
-import math
-from typing import Any, Callable, Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, defer, selectinload
 
-from robocal.compensate import controller_table, d10
-from robocal.geometry import wrap_angle
-from robocal.identify import IdentificationResult, identify
 from robocal.measure.sets import MeasurementSet
-from robocal.metrics import common_histograms
-from robocal.report import SCHEMES, identification_report, prediction_errors, run_scheme
+from robocal.metrics import error_histograms
+from robocal.report import RunResult
+from robocal.report import run_result as build_run_result
 from robocal.robot import Robot
+from robocal.schemes import SCHEME_NAMES
+from robocal.schemes import scheme as scheme_of
 
 from ..core.config import Settings
 from ..core.db import utcnow
@@ -33,9 +33,7 @@ from ..worker.tasks import JobContext
 from .campaigns import load_measurements
 from .robots import load_robot_model, lock_robot
 
-HISTOGRAM_BINS = 20
 MAX_COMPARED = 20  # runs on one comparison page
-Callback = Callable[[float, str], bool]
 
 
 # --- create -------------------------------------------------------------------------------
@@ -71,9 +69,9 @@ def add_run(session: Session, *, settings: Settings, body: RunCreate) -> tuple[R
         if not 1 <= n_first < n:
             raise BadInput(f"split.fraction: {split.fraction} of the {n} pose(s) of campaign {body.campaign_id} "
                            f"leaves one side empty; expected a fraction giving 1..{n - 1} identification poses")
-    if body.scheme not in SCHEMES:
-        raise BadInput(f"scheme: expected one of {', '.join(SCHEMES)}, got {body.scheme!r}")
-    if body.scheme in ("d10", "t10") and not robot.compensable:
+    if body.scheme not in SCHEME_NAMES:
+        raise BadInput(f"scheme: expected one of {', '.join(SCHEME_NAMES)}, got {body.scheme!r}")
+    if scheme_of(body.scheme).needs_compensable and not robot.compensable:
         raise BadInput(f"scheme: {body.scheme} needs controller-compensable parameters, "
                        f"robot {body.robot_id} ({robot.name}) declares none")
     _check_parameters(robot, body)
@@ -140,7 +138,9 @@ def execute_run(ctx: JobContext) -> None:
         scheme, options = run.scheme, dict(run.options or {})
         split = (run.split_fraction, run.split_seed or 0)
     ident, valid = (data, valid) if valid is not None else data.split(*split)
-    result = build_result(nominal, ident, valid, scheme, options, ctx.should_continue)
+    result = build_run_result(nominal, ident, valid, scheme, parameters=options.get("parameters"),
+                              loss=options.get("loss") or "linear", noise_mm=options.get("noise_mm"),
+                              callback=ctx.should_continue)
     ctx.progress(0.99, "storing the result")
     # keyed by run and job, and only while this attempt owns the job (running, under its lease):
     # a re-run overwrites the same row; an attempt whose job was recovered, re-claimed or
@@ -148,7 +148,7 @@ def execute_run(ctx: JobContext) -> None:
     with ctx.session_factory() as session:
         stored = session.execute(update(RunRow).where(RunRow.id == run_id, RunRow.job_id == ctx.job_id,
                                                       ctx.owns_job())
-                                 .values(result=result, summary=ResultSummary.of_result(result).model_dump(),
+                                 .values(result=result.as_dict(), summary=ResultSummary.of(result).model_dump(),
                                          finished_at=utcnow())).rowcount
         session.commit()
     if not stored:
@@ -159,81 +159,6 @@ def execute_run(ctx: JobContext) -> None:
 def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
     """The first `n` poses (upload order): those the campaign held when the run was created."""
     return data if n is None or data.n_poses <= n else data.subset(np.arange(n))
-
-
-def solve(nominal: Robot, data: MeasurementSet, scheme: str, options: Mapping[str, Any],
-          callback: Callback | None = None) -> tuple[Robot, IdentificationResult]:
-    """The scheme's controller model and its identification (`robocal.report.run_scheme`);
-    `options["parameters"]` replaces the scheme's parameter set."""
-    kw = {"loss": options.get("loss") or "linear", "noise_mm": options.get("noise_mm"), "callback": callback}
-    names = options.get("parameters")
-    if names is None:
-        return run_scheme(nominal, data, scheme, **kw)
-    res = identify(nominal, data, parameters=list(names), **kw)
-    return (d10(nominal, res) if scheme == "d10" else res.robot), res
-
-
-def build_result(nominal: Robot, ident: MeasurementSet, valid: MeasurementSet, scheme: str,
-                 options: Mapping[str, Any], callback: Callback | None = None) -> dict[str, Any]:
-    """The run result of API.md: the library's report plus per-pose errors, histograms
-    and the controller table. `callback(fraction, message)` False cancels the solve."""
-    staged = None if callback is None else (lambda f, m: callback(0.02 + 0.88 * f, m))
-    model, res = solve(nominal, ident, scheme, options, staged)
-    if callback is not None:
-        callback(0.92, "validating")
-    rep = identification_report(nominal, scheme, model, res, valid, ident)
-    is_angle = nominal.is_angle()
-    params = []
-    for row in rep["parameters"]:
-        d = row["identified"] - row["nominal"]
-        d = float(wrap_angle(d)) if is_angle[nominal.index(row["name"])] else d
-        params.append({"name": row["name"], "nominal": row["nominal"], "identified": row["identified"],
-                       "delta": d, "sigma": row["sigma"], "unit": row["unit"], "status": row["status"]})
-    if not np.array_equal(calibrated_model(nominal, params).params, model.params):
-        raise RuntimeError(f"scheme {scheme}: the parameter table does not describe the whole model")
-    before, after = prediction_errors(nominal, valid), prediction_errors(model, valid)
-    v = rep["validation"]
-    validation = {"n_poses": v["n_poses"], "pose_ids": [str(i) for i in valid.ids], "before": v["before"],
-                  "registered": v.get("registered"), "after": v["after"],
-                  "errors_before_mm": before.tolist(), "errors_after_mm": after.tolist(),
-                  "histograms": histograms({"before": before, "after": after})}
-    result = {"scheme": scheme, "robot": rep["robot"], "parameters": params,
-              "identifiability": rep["identifiability"],
-              "identifiability_at_estimate": rep["identifiability_at_estimate"],
-              "fit": rep["fit"], "validation": validation,
-              "controller_table": controller_table(nominal, model)}
-    return _strict_json(result)
-
-
-def calibrated_model(nominal: Robot, parameters: Sequence[Mapping[str, Any]]) -> Robot:
-    """The run's model: the nominal robot with the result's identified values."""
-    return nominal.with_params({row["name"]: float(row["identified"]) for row in parameters})
-
-
-def histograms(errors: Mapping[str, np.ndarray], bins: int = HISTOGRAM_BINS) -> dict[str, dict[str, list]]:
-    """Histograms of (N, 3) error sets on shared edges: the norm, and each signed axis."""
-    out: dict[str, dict[str, list]] = {}
-    for key, axis in (("norm", None), ("x", 0), ("y", 1), ("z", 2)):
-        values = {k: (np.linalg.norm(e, axis=1) if axis is None else e[:, axis]) for k, e in errors.items()}
-        hist = common_histograms(values, bins, signed=axis is not None)
-        out[key] = {"edges": next(iter(hist.values())).edges.tolist()}
-        out[key].update({k: h.counts.tolist() for k, h in hist.items()})
-    return out
-
-
-def _strict_json(value: Any) -> Any:
-    """Plain JSON with non-finite floats as null (responses are strict JSON)."""
-    if isinstance(value, Mapping):
-        return {str(k): _strict_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_strict_json(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 # --- read -----------------------------------------------------------------------------------
@@ -265,6 +190,22 @@ def finished_run(session: Session, *, run_id: int) -> RunRow:
     return run
 
 
+def stored_result(run: RunRow) -> RunResult:
+    """The result of a finished run, as robocal reads its stored form back."""
+    if run.result is None:
+        raise Conflict(f"run {run.id} has no result")
+    try:
+        return RunResult.from_dict(run.result)  # type: ignore[arg-type]  # written by RunResult.as_dict()
+    except ValueError as exc:  # written by this version or migrated: a stored result that is not one is a bug
+        raise RuntimeError(f"run {run.id}: the stored result is not readable: {exc}") from exc
+
+
+def finished_result(session: Session, *, run_id: int) -> tuple[RunRow, RunResult]:
+    """A succeeded run and its result (NotFound, Conflict)."""
+    run = finished_run(session, run_id=run_id)
+    return run, stored_result(run)
+
+
 def parse_ids(ids: str | Sequence[int]) -> list[int]:
     """Run ids from `"1,2,3"` or a sequence (duplicates dropped, order kept)."""
     items = [t.strip() for t in ids.split(",") if t.strip()] if isinstance(ids, str) else list(ids)
@@ -284,29 +225,36 @@ def parse_ids(ids: str | Sequence[int]) -> list[int]:
 
 
 def compare_runs(session: Session, *, ids: str | Sequence[int]) -> RunComparison:
-    """Succeeded runs side by side; they must share their validation poses (422 otherwise)."""
-    runs = [finished_run(session, run_id=i) for i in parse_ids(ids)]
-    first = runs[0]
-
-    def source(r: RunRow) -> tuple:
-        if r.validation_campaign_id is not None:
-            return ("validation campaign", r.validation_campaign_id)
-        return ("split of campaign", r.campaign_id, r.split_fraction, r.split_seed)
-
-    ref_ids = first.result["validation"]["pose_ids"]
-    ref_before = np.array(first.result["validation"]["errors_before_mm"])
-    for r in runs[1:]:
-        v = r.result["validation"]
-        if source(r) != source(first) or v["pose_ids"] != ref_ids:
-            raise BadInput(f"ids: runs {first.id} and {r.id} do not share the same validation poses "
-                           f"(run {first.id}: {source(first)}, {len(ref_ids)} poses; "
-                           f"run {r.id}: {source(r)}, {len(v['pose_ids'])} poses)")
-        if not np.allclose(np.array(v["errors_before_mm"]), ref_before, rtol=0.0, atol=1e-9):
-            raise BadInput(f"ids: runs {first.id} and {r.id} start from different nominal robots "
-                           f"(robots {first.robot_id} and {r.robot_id}); expected one 'before'")
-    errors = {"before": ref_before}
-    errors.update({str(r.id): np.array(r.result["validation"]["errors_after_mm"]) for r in runs})
+    """Succeeded runs side by side; they must share their validation key — the same poses with
+    the same nominal predictions (`robocal.report.Validation.key`) — 422 otherwise."""
+    pairs = [finished_result(session, run_id=i) for i in parse_ids(ids)]
+    first, validations = pairs[0][0], []
+    for run, result in pairs:
+        if result.validation is None:
+            raise BadInput(f"ids: run {run.id} has no validation poses")
+        validations.append(result.validation)
+    v0 = validations[0]
+    for (run, _), v in zip(pairs[1:], validations[1:], strict=True):
+        if v.key() == v0.key():
+            continue
+        if v.pose_ids != v0.pose_ids:
+            raise BadInput(f"ids: runs {first.id} and {run.id} do not share the same validation poses "
+                           f"(run {first.id}: {_source(first)}, {v0.n_poses} poses; "
+                           f"run {run.id}: {_source(run)}, {v.n_poses} poses)")
+        raise BadInput(f"ids: runs {first.id} and {run.id} start from different nominal robots "
+                       f"(robots {first.robot_id} and {run.robot_id}); expected one 'before'")
+    errors = {"before": np.array(v0.errors_before_mm)}
+    errors.update({str(run.id): np.array(v.errors_after_mm) for (run, _), v in zip(pairs, validations, strict=True)})
+    before = v0.before.as_dict()
     return RunComparison(
-        runs=[ComparedRun(id=r.id, scheme=r.scheme, stats=r.result["validation"]["after"]) for r in runs],
-        before=first.result["validation"]["before"], pose_ids=ref_ids,
-        errors_mm={k: e.tolist() for k, e in errors.items()}, histograms=histograms(errors))
+        runs=[ComparedRun(id=run.id, scheme=run.scheme, stats=v.after.as_dict())
+              for (run, _), v in zip(pairs, validations, strict=True)],
+        validation_key=v0.key(), before=before, pose_ids=list(v0.pose_ids),
+        errors_mm={k: e.tolist() for k, e in errors.items()},
+        histograms={k: h.as_dict() for k, h in error_histograms(errors).items()})
+
+
+def _source(run: RunRow) -> str:
+    if run.validation_campaign_id is not None:
+        return f"validation campaign {run.validation_campaign_id}"
+    return f"split {run.split_fraction} (seed {run.split_seed or 0}) of campaign {run.campaign_id}"

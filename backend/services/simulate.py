@@ -12,7 +12,6 @@ then closes the campaigns, so a re-run after a crash stores the same data once.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -23,6 +22,7 @@ from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import Instrument, measure, perturb
 from robocal.plan import sample_regular_joints
 from robocal.robot import Robot
+from robocal.units import from_edge, to_edge
 
 from ..core.config import Settings
 from ..core.db import utcnow
@@ -34,12 +34,10 @@ from ..worker.queue import enqueue
 from ..worker.tasks import JobContext
 from .robots import load_robot_model
 
-DEG = math.pi / 180.0
-
 
 def _instrument(spec: dict[str, Any]) -> Instrument:
     return Instrument(kind=spec["kind"], noise=spec["noise"], position_sigma_mm=spec["position_sigma_mm"],
-                      rotation_sigma_rad=spec["rotation_sigma_deg"] * DEG)
+                      rotation_sigma_rad=from_edge(float(spec["rotation_sigma_deg"]), "deg"))
 
 
 def start_simulation(session: Session, *, settings: Settings,
@@ -50,8 +48,7 @@ def start_simulation(session: Session, *, settings: Settings,
         NotFound: unknown robot id. (Instrument and σ ranges are checked by the schema.)
     """
     load_robot_model(session, body.robot_id)
-    instrument = body.instrument.model_dump()
-    instrument["rotation_sigma_rad"] = body.instrument.rotation_sigma_deg * DEG  # as robocal.identify reads it
+    instrument = body.instrument.model_dump()   # mm / deg, as the campaign's meta shows it
     _instrument(instrument)  # robocal's own checks, before anything is stored
     truth = {"seed": body.seed, "errors": body.errors.model_dump(), "instrument": instrument}
 
@@ -90,8 +87,7 @@ def _rows(campaign_id: int, data: MeasurementSet) -> list[dict[str, Any]]:
 
 def _true_parameters(robot: Robot) -> dict[str, float]:
     """Parameter name -> value in mm / deg."""
-    return {nm: (v / DEG if q == "angle" else v)
-            for nm, q, v in zip(robot.param_names, robot.param_quantities, robot.params.tolist())}
+    return dict(zip(robot.param_names, to_edge(robot.params, robot.param_units).tolist(), strict=True))
 
 
 def execute_simulation(ctx: JobContext) -> None:
@@ -111,7 +107,7 @@ def execute_simulation(ctx: JobContext) -> None:
                 raise Conflict(f"campaign {campaign_id} is not filled by job {ctx.job_id}")
     rng = np.random.default_rng(int(p["seed"]))
     errors, instrument = p["errors"], _instrument(p["instrument"])
-    true = perturb(nominal, (float(errors["length_mm"]), float(errors["angle_deg"]) * DEG), rng)
+    true = perturb(nominal, (float(errors["length_mm"]), from_edge(float(errors["angle_deg"]), "deg")), rng)
     ctx.progress(0.1, "sampling regular poses")
     joints = [sample_regular_joints(nominal, n, rng) for _, n in targets]
     sets = []

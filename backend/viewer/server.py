@@ -46,14 +46,15 @@ import viser
 from sqlalchemy.orm import Session, sessionmaker
 
 from robocal.kinematics import link_frames, tcp_position
-from robocal.robot import JointType, Robot
+from robocal.robot import Robot
+from robocal.units import edge_unit, from_edge, to_edge
 
 from ..core.config import Settings
 from ..errors import Conflict, NotFound
 from ..models import JobStatus
 from ..services.campaigns import load_measurements
 from ..services.robots import load_robot_model
-from ..services.runs import calibrated_model, finished_run, list_runs
+from ..services.runs import finished_result, list_runs
 from .guard import ViewerGuard, start_guarded_viser
 from .scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, to_scene_m
 from .text import Markdown, SafeGui, to_plain
@@ -123,22 +124,20 @@ def load_run_view(session: Session, run_id: int) -> RunView:
     Raises:
         NotFound: unknown run. Conflict: the run has no result (not succeeded).
     """
-    run = finished_run(session, run_id=run_id)
-    result = run.result or {}
+    run, result = finished_result(session, run_id=run_id)
     nominal = load_robot_model(session, run.robot_id)
-    calibrated = calibrated_model(nominal, result["parameters"])
-    validation = result.get("validation") or {}
-    wanted = [str(i) for i in validation.get("pose_ids", [])]
+    validation = result.validation
+    wanted = list(validation.pose_ids) if validation is not None else []
     # the validation poses: the validation campaign's, or the held-out part of the split
     data = load_measurements(session, run.validation_campaign_id or run.campaign_id)
     index = {str(pid): i for i, pid in enumerate(data.ids)}
     found = [p for p in wanted if p in index]
     rows = np.array([index[p] for p in found], dtype=int)
-    stat = lambda key: _finite((validation.get(key) or {}).get("rms"))  # noqa: E731
-    return RunView(run_id=run.id, scheme=run.scheme, nominal=nominal, calibrated=calibrated,
+    return RunView(run_id=run.id, scheme=run.scheme, nominal=nominal, calibrated=result.calibrated_robot(),
                    pose_ids=tuple(found), q=data.q[rows].reshape(len(rows), nominal.n_joints),
                    measured_mm=data.position[rows].reshape(len(rows), 3),
-                   rms_before_mm=stat("before"), rms_after_mm=stat("after"),
+                   rms_before_mm=None if validation is None else _finite(validation.before.position.rms),
+                   rms_after_mm=None if validation is None else _finite(validation.after.position.rms),
                    missing_pose_ids=tuple(p for p in wanted if p not in index))
 
 
@@ -348,7 +347,7 @@ class ViewerHandle:
         if self._run is None or len(self.gui.joints) != self._run.nominal.n_joints:
             return
         values = np.array([s.value for s in self.gui.joints], dtype=float)
-        self._q = np.where(self._angle_mask(), np.radians(values), values)
+        self._q = from_edge(values, [edge_unit(u) for u in self._run.nominal.joint_units])
         with self._sync():
             self.gui.pose.value = FREE_JOINTS
         with self.server.atomic():
@@ -486,12 +485,10 @@ class ViewerHandle:
         self.gui.joints = []
         home = _home(robot)
         with self.gui.joints_folder:
-            for i, (joint, (lo, hi)) in enumerate(zip(robot.joints, robot.joint_limits)):
-                angle = joint.type is JointType.REVOLUTE
-                scale = math.degrees(1.0) if angle else 1.0
+            for i, (unit, (lo, hi), q0) in enumerate(zip(robot.joint_units, robot.joint_limits, home, strict=True)):
                 slider = self._gui_api.add_slider(
-                    f"J{i + 1} ({'deg' if angle else 'mm'})", min=float(lo * scale), max=float(hi * scale),
-                    step=0.1, initial_value=float(home[i] * scale))
+                    f"J{i + 1} ({edge_unit(unit)})", min=to_edge(float(lo), unit), max=to_edge(float(hi), unit),
+                    step=0.1, initial_value=to_edge(float(q0), unit))
                 slider.on_update(self._on_joint_slider)
                 self.gui.joints.append(slider)
 
@@ -505,13 +502,10 @@ class ViewerHandle:
         self._submit(self._joints_from_sliders)
 
     def _write_sliders(self) -> None:
-        values = np.where(self._angle_mask(), np.degrees(self._q), self._q)
+        assert self._run is not None
+        values = to_edge(self._q, self._run.nominal.joint_units)
         for slider, v in zip(self.gui.joints, values):
             slider.value = float(v)
-
-    def _angle_mask(self) -> np.ndarray:
-        assert self._run is not None
-        return np.array([j.type is JointType.REVOLUTE for j in self._run.nominal.joints])
 
     def _syncing(self) -> bool:
         return bool(getattr(self._local, "syncing", False))

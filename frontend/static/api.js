@@ -1,21 +1,16 @@
 /* Shared helpers of the dashboard pages (window.RC): REST calls with readable errors, the
-   write token, DOM building, number formatting with units, CSV downloads of plotted numbers,
-   Plotly defaults and job polling. No framework, no network access beyond the workbench. */
+   write token, DOM building, number formatting, CSV downloads of plotted numbers, Plotly
+   defaults and job polling. Numbers are shown as the API sends them, in the units it names
+   (mm / deg); the scheme names, labels and titles come from GET /api/schemes, and which runs
+   compare from each run's `validation_key`. No framework, no network access beyond the
+   workbench. */
 (function () {
   "use strict";
 
   const ROOT = (document.querySelector('meta[name="robocal-root"]') || {}).content || "";
   const TOKEN_KEY = "robocal.token";
-  const RAD2DEG = 180 / Math.PI;
-  const SCHEMES = ["frames", "full", "d10", "t10", "target"];
-  const SCHEME_LABEL = { before: "before (nominal)", frames: "frames", full: "full", d10: "D-10", t10: "T-10", target: "target" };
-  const SCHEME_TITLE = {
-    frames: "frames only: instrument-to-base and tool registered, kinematics nominal",
-    full: "full model: every identifiable parameter",
-    d10: "D-10: the compensable subset copied from a full identification",
-    t10: "T-10: only the compensable subset (and frames) re-identified, absorbing the other errors",
-    target: "target correction: commanded targets corrected with the full model, controller nominal",
-  };
+  const BEFORE_LABEL = "before (nominal)";
+  const SCHEMES = [];   // GET /api/schemes: [{name, label, title, needs_compensable}], in display order
   const FINISHED = ["succeeded", "failed", "cancelled"];
 
   // --- REST ------------------------------------------------------------------------------
@@ -180,7 +175,19 @@
     return h("time", { datetime: iso, title: iso }, text);
   }
 
-  function schemeLabel(s) { return SCHEME_LABEL[s] || s; }
+  function schemeOf(name) { return SCHEMES.find((s) => s.name === name) || null; }
+
+  function schemeLabel(name) { return name === "before" ? BEFORE_LABEL : (schemeOf(name) || { label: name }).label; }
+
+  function schemeTitle(name) { return (schemeOf(name) || { title: "" }).title; }
+
+  /** Position of a scheme in the API's order (unknown names last). */
+  function schemeOrder(name) { const i = SCHEMES.findIndex((s) => s.name === name); return i < 0 ? SCHEMES.length : i; }
+
+  /** Resolves once the scheme table is read (pages await it before rendering labels). */
+  const schemesReady = api("/api/schemes")
+    .then((d) => { SCHEMES.splice(0, SCHEMES.length, ...d.items); return SCHEMES; })
+    .catch((e) => { console.error("GET /api/schemes:", e); return SCHEMES; });
 
   function runLabel(run) { return `#${run.id} ${schemeLabel(run.scheme)}`; }
 
@@ -189,35 +196,18 @@
     return h("span", { class: `badge st-${s}` }, s);
   }
 
-  /** A result parameter row (mm / rad) in display units (mm / deg). */
-  function displayParam(p) {
-    const k = p.unit === "rad" ? RAD2DEG : 1;
-    const conv = (v) => (finite(v) ? v * k : v);
-    return Object.assign({}, p, {
-      unit: p.unit === "rad" ? "deg" : p.unit,
-      nominal: conv(p.nominal), identified: conv(p.identified), delta: conv(p.delta), sigma: conv(p.sigma),
-    });
-  }
-
-  /** What a run was validated on (runs with the same key are comparable). */
-  function validationKey(run) {
-    if (run.validation_campaign_id !== null && run.validation_campaign_id !== undefined) return `v${run.validation_campaign_id}`;
-    const s = run.split || {};
-    return `s${run.campaign_id}:${s.fraction}:${s.seed}`;
-  }
-
   function validationText(run) {
     if (run.validation_campaign_id !== null && run.validation_campaign_id !== undefined) return `validation campaign #${run.validation_campaign_id}`;
     const s = run.split || {};
     return `split of campaign #${run.campaign_id} (${Math.round((s.fraction || 0) * 100)} % identify, seed ${s.seed})`;
   }
 
-  /** Groups of ≥ 2 succeeded runs sharing their validation data: [{key, text, runs}]. */
+  /** Groups of ≥ 2 succeeded runs with the same `validation_key` (what the API compares): [{key, text, runs}]. */
   function comparableGroups(runs) {
     const groups = new Map();
     for (const r of runs) {
-      if (r.status !== "succeeded") continue;
-      const k = validationKey(r);
+      if (r.status !== "succeeded" || !r.validation_key) continue;
+      const k = r.validation_key;
       if (!groups.has(k)) groups.set(k, { key: k, text: validationText(r), runs: [] });
       groups.get(k).runs.push(r);
     }
@@ -387,10 +377,10 @@
   else initToken();
 
   window.RC = {
-    ROOT, RAD2DEG, SCHEMES, SCHEME_LABEL, SCHEME_TITLE, FINISHED, COLORS, EXTRA, ApiError,
+    ROOT, SCHEMES, FINISHED, COLORS, EXTRA, ApiError,
     api, url, token, setToken, h, append, byId, fill, loading, empty, errorBox, showError, clear, link, table,
-    finite, num, sig, decimalsFor, pct, date, schemeLabel, runLabel, badge, displayParam,
-    validationKey, validationText, comparableGroups, compareHref,
+    finite, num, sig, decimalsFor, pct, date, schemesReady, schemeLabel, schemeTitle, schemeOrder, runLabel, badge,
+    validationText, comparableGroups, compareHref,
     toCsv, download, csvButton, plot, axis, baseLayout, pollJob, jobBox, submitting, options, ready,
   };
 })();

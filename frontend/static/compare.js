@@ -13,12 +13,11 @@
     return raw.split(",").map((t) => t.trim()).filter(Boolean);
   }
 
-  /** Display series: "before" then the runs in scheme order (frames, full, D-10, T-10, target). */
+  /** Display series: "before" then the runs in the API's scheme order (GET /api/schemes). */
   function seriesOf(data) {
-    const order = (s) => { const i = RC.SCHEMES.indexOf(s); return i < 0 ? RC.SCHEMES.length : i; };
-    const runs = data.runs.slice().sort((a, b) => order(a.scheme) - order(b.scheme) || a.id - b.id);
+    const runs = data.runs.slice().sort((a, b) => RC.schemeOrder(a.scheme) - RC.schemeOrder(b.scheme) || a.id - b.id);
     const used = new Map();
-    const series = [{ key: "before", label: RC.SCHEME_LABEL.before, color: RC.COLORS.before, stats: data.before, run: null }];
+    const series = [{ key: "before", label: RC.schemeLabel("before"), color: RC.COLORS.before, stats: data.before, run: null }];
     runs.forEach((r, i) => {
       const n = used.get(r.scheme) || 0;
       used.set(r.scheme, n + 1);
@@ -129,6 +128,7 @@
   }
 
   async function load() {
+    await RC.schemesReady;
     const ids = requestedIds();
     const form = byId("compare-form");
     form.addEventListener("submit", (ev) => {

@@ -7,8 +7,6 @@
   const { api, h, byId, fill, link, num } = RC;
   const campaignId = Number(byId("page").dataset.campaignId);
 
-  function deg3(v) { return Array.isArray(v) ? v.map((x) => x * RC.RAD2DEG) : null; }
-
   async function load() {
     let campaign = null;
     try {
@@ -68,19 +66,20 @@
       { label: "l̄", num: true, title: "mean distance to the barycentre", render: (p) => num(p.l_mean, 4) },
       { label: "S_l", num: true, title: "standard deviation of that distance", render: (p) => num(p.S_l, 4) },
     ];
+    const angle = (res.units || {}).angle || "deg";   // the API's unit of AP_abc / RP_abc
     if (orient) {
-      ["a", "b", "c"].forEach((k, i) => cols.push({ label: `AP${k} (deg)`, num: true, render: (p) => xyz(deg3(p.AP_abc), i) }));
-      ["a", "b", "c"].forEach((k, i) => cols.push({ label: `RP${k} (deg)`, num: true, render: (p) => xyz(deg3(p.RP_abc), i) }));
+      ["a", "b", "c"].forEach((k, i) => cols.push({ label: `AP${k} (${angle})`, num: true, render: (p) => xyz(p.AP_abc, i) }));
+      ["a", "b", "c"].forEach((k, i) => cols.push({ label: `RP${k} (${angle})`, num: true, render: (p) => xyz(p.RP_abc, i) }));
     }
     fill("iso-table-box", RC.table(cols, pts, { id: "iso-table" }),
       h("p", { class: "hint" }, `Positions, AP, RP, l̄ and S_l in mm. Commanded point: ${res.commanded || "as the API computes it"}.`));
     fill("iso-csv", RC.csvButton("iso-csv-button", `campaign-${campaignId}-iso9283.csv`, () => {
       const header = ["point_id", "n_cycles", "commanded_x_mm", "commanded_y_mm", "commanded_z_mm", "barycentre_x_mm", "barycentre_y_mm", "barycentre_z_mm",
         "AP_mm", "AP_x_mm", "AP_y_mm", "AP_z_mm", "RP_mm", "l_mean_mm", "S_l_mm"];
-      if (orient) header.push("AP_a_deg", "AP_b_deg", "AP_c_deg", "RP_a_deg", "RP_b_deg", "RP_c_deg");
+      if (orient) header.push(...["AP_a", "AP_b", "AP_c", "RP_a", "RP_b", "RP_c"].map((k) => `${k}_${angle}`));
       return { header, rows: pts.map((p) => {
         const row = [p.point_id, p.n_cycles, ...(p.commanded || [null, null, null]), ...(p.barycentre || [null, null, null]), p.AP, p.AP_x, p.AP_y, p.AP_z, p.RP, p.l_mean, p.S_l];
-        if (orient) row.push(...(deg3(p.AP_abc) || [null, null, null]), ...(deg3(p.RP_abc) || [null, null, null]));
+        if (orient) row.push(...(p.AP_abc || [null, null, null]), ...(p.RP_abc || [null, null, null]));
         return row;
       }) };
     }));

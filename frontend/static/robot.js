@@ -27,9 +27,9 @@
   /** Per-run columns: identified value and Δ ± σ at the resolution of σ. */
   function paramTable(robot, runs) {
     const comp = new Set(robot.compensable);
-    const byRun = runs.map((r) => new Map(r.summary.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
+    const byRun = runs.map((r) => new Map(r.summary.parameters.map((p) => [p.name, p])));   // mm / deg, as the API sends them
     const top = h("tr", {}, h("th", { colspan: "4" }, ""), runs.map((r) =>
-      h("th", { colspan: "2", class: "runhead", title: RC.SCHEME_TITLE[r.scheme] || "" }, link(`/runs/${r.id}`, RC.runLabel(r)), h("span", { class: "muted" }, ` · campaign #${r.campaign_id}`))));
+      h("th", { colspan: "2", class: "runhead", title: RC.schemeTitle(r.scheme) }, link(`/runs/${r.id}`, RC.runLabel(r)), h("span", { class: "muted" }, ` · campaign #${r.campaign_id}`))));
     const sub = h("tr", {}, h("th", {}, "parameter"), h("th", {}, "unit"), h("th", { class: "num" }, "nominal"),
       h("th", { title: "in the controller-compensable set" }, "comp."),
       runs.map(() => [h("th", { class: "num" }, "identified"), h("th", { class: "num", title: "identified − nominal ± 1σ" }, "Δ ± σ")]));
@@ -53,7 +53,7 @@
     return () => {
       const header = ["parameter", "unit", "nominal", "compensable"];
       runs.forEach((r) => header.push(`run${r.id}_identified`, `run${r.id}_delta`, `run${r.id}_sigma`, `run${r.id}_status`));
-      const maps = runs.map((r) => new Map(r.summary.parameters.map((p) => { const d = RC.displayParam(p); return [d.name, d]; })));
+      const maps = runs.map((r) => new Map(r.summary.parameters.map((p) => [p.name, p])));
       const comp = new Set(robot.compensable);
       const rows = robot.parameters.map((p) => {
         const row = [p.name, p.unit, p.value, comp.has(p.name) ? 1 : 0];
@@ -134,7 +134,7 @@
       return;
     }
     document.title = `${robot.name} v${robot.version} · robocal`;
-    const [all, runs, campaigns] = await Promise.allSettled([api("/api/robots"), api(`/api/runs?robot_id=${robotId}&include_parameters=true`), api(`/api/campaigns?robot_id=${robotId}`)]);
+    const [all, runs, campaigns] = await Promise.allSettled([api("/api/robots"), api(`/api/runs?robot_id=${robotId}&include_parameters=true`), api(`/api/campaigns?robot_id=${robotId}`), RC.schemesReady]);
     const versions = all.status === "fulfilled" ? all.value.items.filter((r) => r.lineage_id === robot.lineage_id) : [robot];
     head(robot, versions);
     const runItems = runs.status === "fulfilled" ? runs.value.items : [];

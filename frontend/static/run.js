@@ -13,7 +13,7 @@
   function renderHead() {
     const o = run.options || {};
     fill("run-head",
-      h("h1", {}, `Run #${run.id} `, h("span", { class: "sub", title: RC.SCHEME_TITLE[run.scheme] || "" }, `${RC.schemeLabel(run.scheme)} scheme`), " ", h("span", { id: "run-status" }, badge(run.status))),
+      h("h1", {}, `Run #${run.id} `, h("span", { class: "sub", title: RC.schemeTitle(run.scheme) }, `${RC.schemeLabel(run.scheme)} scheme`), " ", h("span", { id: "run-status" }, badge(run.status))),
       h("div", { class: "meta" },
         h("span", {}, h("b", {}, "robot"), link(`/robots/${run.robot_id}`, robot ? `#${robot.id} ${robot.name} v${robot.version}` : `#${run.robot_id}`)),
         h("span", {}, h("b", {}, "identified on"), link(`/campaigns/${run.campaign_id}`, `campaign #${run.campaign_id}`)),
@@ -23,7 +23,7 @@
         o.parameters ? h("span", {}, h("b", {}, "parameters"), `${o.parameters.length} chosen`) : null,
         h("span", {}, h("b", {}, "created"), RC.date(run.created_at, true)),
         h("span", {}, h("b", {}, "finished"), RC.date(run.finished_at, true))),
-      h("p", { class: "hint" }, RC.SCHEME_TITLE[run.scheme] || ""));
+      h("p", { class: "hint" }, RC.schemeTitle(run.scheme)));
   }
 
   function seconds(a, b) {
@@ -116,8 +116,9 @@
     const box = byId("compare-link-box");
     try {
       const all = (await api("/api/runs")).items;
-      const key = RC.validationKey(run);
-      const same = all.filter((r) => r.status === "succeeded" && RC.validationKey(r) === key);
+      const key = run.validation_key;
+      const same = all.filter((r) => r.status === "succeeded" && key && r.validation_key === key);
+      if (!same.some((r) => r.id === run.id)) same.push(run);
       fill(box, h("a", { href: RC.compareHref(same.map((r) => r.id)), id: "compare-link", class: "compare-link" },
         same.length > 1 ? `Compare with the ${same.length - 1} other run(s) on the same validation poses (${same.filter((r) => r.id !== run.id).map(RC.runLabel).join(", ")}) →`
           : "Before / after histograms on the validation poses →"));
@@ -151,7 +152,7 @@
 
   function renderParams(res) {
     const comp = new Set(robot ? robot.compensable : []);
-    const rows = res.parameters.map(RC.displayParam);
+    const rows = res.parameters;   // in each row's unit (mm / deg), as the API sends them
     const showFixed = byId("params-show-fixed").checked;
     const shown = rows.filter((p) => showFixed || p.status === "fitted");
     const nFit = rows.filter((p) => p.status === "fitted").length;
@@ -332,6 +333,7 @@
       RC.empty("viewer-box", "Not available.");
       return;
     }
+    await RC.schemesReady;
     document.title = `Run ${run.id} (${RC.schemeLabel(run.scheme)}) · robocal`;
     try { robot = await api(`/api/robots/${run.robot_id}`); } catch (e) { robot = null; }
     renderHead();

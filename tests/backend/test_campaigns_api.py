@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 
 import numpy as np
 import pytest
@@ -19,10 +20,12 @@ from backend.models import CampaignRow, JobRow, MeasurementRow
 from backend.services.campaigns import load_measurements
 from robocal.io.datasets import bundled_dataset_path, load_dataset
 from robocal.io.measurements import measurements_to_json, write_measurements_csv
+from robocal.io.robot_file import robot_to_dict
 from robocal.kinematics import forward_kinematics
 from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import measure_exact, sample_joints
+from robocal.report import run_result
 from tests.backend.conftest import make_settings, wait_for_job
 
 UR5 = load_robot("ur5")
@@ -376,11 +379,38 @@ def test_iso9283_on_cycle_data(client):
     assert [pt["point_id"] for pt in report["points"]] == [0, 1, 2, 3, 4]
     assert all(pt["n_cycles"] == 4 for pt in report["points"])
     assert 0.0 < report["RP_max"] < 0.1 and report["AP_max"] < 0.05  # the model is exact, noise 0.01 mm
-    assert report["units"] == {"length": "mm", "angle": "rad"}
+    assert report["units"] == {"length": "mm", "angle": "deg"}
     other = new_campaign(client)
     assert upload(client, other, csv_text(ur5_poses(4, 1))).status_code == 201
     r = client.get(f"/api/campaigns/{other}/iso9283")
     assert r.status_code == 422 and "no cycle data" in r.json()["detail"]
+
+
+def test_iso9283_orientation_terms_are_degrees(client):
+    """AP_abc / RP_abc on the wire are robocal's rad values through the one converter."""
+    from scipy.spatial.transform import Rotation
+
+    from robocal.metrics import iso9283_at_joints
+
+    cid = new_campaign(client)
+    rng = np.random.default_rng(13)
+    q = np.repeat(sample_joints(UR5, 3, rng), 4, axis=0)
+    exact = measure_exact(UR5, q)
+    rot = np.array([Rotation.from_rotvec(rng.normal(0, 2e-3, 3)).as_matrix() @ R for R in exact.rotation])
+    data = MeasurementSet(q=q, position=exact.position + rng.normal(0, 0.01, (12, 3)), rotation=rot,
+                          ids=[f"r{i}" for i in range(12)], cycle=np.tile(np.arange(4), 3),
+                          target=np.repeat(np.arange(3), 4))
+    r = client.post(f"/api/campaigns/{cid}/measurements", json=measurements_to_json(data))
+    assert r.status_code == 201, r.text
+    report = client.get(f"/api/campaigns/{cid}/iso9283").json()
+    assert report["units"] == {"length": "mm", "angle": "deg"}
+    with client.app.state.session_factory() as s:
+        stored = load_measurements(s, cid)
+    want = iso9283_at_joints(UR5, stored.subset(np.arange(12)))
+    for pt, got in zip(want.points, report["points"], strict=True):
+        assert_allclose(got["AP_abc"], np.degrees(pt.AP_abc), rtol=1e-12, atol=1e-12)
+        assert_allclose(got["RP_abc"], np.degrees(pt.RP_abc), rtol=1e-12, atol=1e-12)
+        assert 0.05 < max(got["RP_abc"]) < 2.0   # deg: 3σ of a 2 mrad (0.11 deg) scatter, not rad
 
 
 def test_iso9283_accuracy_needs_the_registered_frames(client):
@@ -401,13 +431,15 @@ def test_iso9283_accuracy_needs_the_registered_frames(client):
     assert upload(client, cid, csv_text(data)).status_code == 201
     robot_id = client.get(f"/api/campaigns/{cid}").json()["robot_id"]
     frames = {n: true.value(n) for n in UR5.frame_parameter_names()}
-    params = [{"name": n, "nominal": UR5.value(n), "identified": frames.get(n, UR5.value(n)), "unit": u}
-              for n, u in zip(UR5.param_names, UR5.param_units)]
+    # a frames run's result whose calibrated robot carries exactly the true frames (ISO 9283
+    # reads the frames from the result's robot file)
+    result = run_result(UR5, measure_exact(true, sample_joints(UR5, 30, 5)).position_only(), None, "frames").as_dict()
+    result["calibrated_robot_file"] = robot_to_dict(UR5.with_params(frames))
     with client.app.state.session_factory() as s:
         job = JobRow(kind="identify", payload={}, status=JobStatus.SUCCEEDED)
         s.add(job)
         s.flush()
-        run = RunRow(robot_id=robot_id, campaign_id=cid, scheme="frames", job_id=job.id, result={"parameters": params})
+        run = RunRow(robot_id=robot_id, campaign_id=cid, scheme="frames", job_id=job.id, result=result)
         s.add(run)
         s.commit()
         run_id = run.id
@@ -488,6 +520,13 @@ def test_simulation_job_body_is_idempotent(client):
     assert_allclose(again.rotation, first.rotation, rtol=0, atol=0)
     meta = client.get(f"/api/campaigns/{started['campaign']['id']}").json()
     assert meta["status"] == "closed" and meta["meta"]["simulated"]["instrument"]["noise"] == "uniform"
+    # the instrument's σ shown in deg, as given; robocal reads it in rad
+    instrument = meta["meta"]["simulated"]["instrument"]
+    assert instrument["rotation_sigma_deg"] == 0.05 and "rotation_sigma_rad" not in instrument
+    from robocal.measure.checks import declared_noise
+    pos, rot = declared_noise(again.meta)
+    assert rot == pytest.approx(math.radians(0.05) / math.sqrt(3.0), rel=1e-15)   # uniform half-width w: w/√3
+    assert pos == pytest.approx(0.1 / math.sqrt(3.0), rel=1e-15)
     other = dict(ctx.payload, campaign_id=999)
     with pytest.raises(Exception, match="campaign 999"):
         execute_simulation(JobContext(job_id=ctx.job_id, kind="simulate", payload=other,

@@ -24,8 +24,11 @@ from fastapi.testclient import TestClient
 from backend.main import create_app
 from backend.models import CampaignRow, JobRow, JobStatus, RunRow
 from backend.services.campaigns import load_measurements
+from backend.services.robots import load_robot_model
 from backend.worker import queue
 from robocal.measure.camera import CameraIntrinsics
+from robocal.measure.virtual import measure_exact, sample_joints
+from robocal.report import run_result
 from tests.backend.conftest import make_settings, stored_state
 
 CAMERA = CameraIntrinsics(fx=700.0, fy=700.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -241,14 +244,18 @@ def test_measurement_csv_bare_cr_is_a_line_break(client):
 # --- compensated targets CSV -----------------------------------------------------------------------
 @pytest.fixture
 def succeeded_run(client) -> int:
-    """A run of the nominal UR5 whose job succeeded with no parameter changes."""
+    """A frames run of the UR5 on exact virtual measurements, stored as a succeeded job would."""
     cid = new_campaign(client, "ur5", "laser_tracker")
     with client.app.state.session_factory() as s:
         campaign = s.get(CampaignRow, cid)
+        nominal = load_robot_model(s, campaign.robot_id)
+        data = measure_exact(nominal, sample_joints(nominal, 30, np.random.default_rng(0)))
+        ident, valid = data.split(0.7, seed=0)
+        result = run_result(nominal, ident, valid, "frames").as_dict()
         job = queue.enqueue(s, kind="identify", payload={}, max_attempts=1)
         job.status = JobStatus.SUCCEEDED
-        run = RunRow(robot_id=campaign.robot_id, campaign_id=cid, scheme="full", options={}, job_id=job.id,
-                     result={"parameters": []})
+        run = RunRow(robot_id=campaign.robot_id, campaign_id=cid, scheme="frames", options={}, job_id=job.id,
+                     result=result)
         s.add(run)
         s.commit()
         return run.id

@@ -21,7 +21,8 @@ from robocal.io.robot_file import robot_from_dict, robot_to_dict
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import Instrument, measure, simulate_campaign
 from robocal.plan import sample_regular_joints
-from robocal.report import identification_report, prediction_errors, run_scheme, validation_stats
+from robocal.report import RunResult, prediction_errors, run_result
+from robocal.schemes import run_scheme
 
 from backend.core.db import utcnow
 from backend.main import create_app
@@ -136,25 +137,27 @@ def test_runs_match_library_compare_and_exports(worker_client: TestClient) -> No
         lib_scheme = "full" if scheme == "split" else scheme
         model, res = run_scheme(stored_nominal, id_set, lib_scheme)
         models[scheme] = model
-        rep = identification_report(stored_nominal, lib_scheme, model, res, v_set, id_set)
-        assert [p["name"] for p in res_json["parameters"]] == [p["name"] for p in rep["parameters"]]
-        for got, want in zip(res_json["parameters"], rep["parameters"]):
-            assert got["identified"] == want["identified"] and got["nominal"] == want["nominal"], got["name"]
-            assert got["status"] == want["status"] and got["unit"] == want["unit"]
+        # the service stores the library's result as it serialises it: the same data, key for key
+        expected = run_result(stored_nominal, id_set, v_set, lib_scheme).as_dict()
+        assert res_json == expected, scheme
+        assert RunResult.from_dict(res_json).as_dict() == res_json
+        assert [p["name"] for p in res_json["parameters"]] == list(res.selected)
+        for p in res_json["parameters"]:   # mm and deg on the wire
+            i = stored_nominal.index(p["name"])
+            want = np.degrees(model.params[i]) if p["unit"] == "deg" else model.params[i]
+            assert p["unit"] == ("deg" if stored_nominal.is_angle()[i] else "mm")
+            assert p["identified"] == pytest.approx(want, rel=1e-15, abs=1e-12), p["name"]
         assert res_json["fit"]["iterations"] == res.n_iterations
         assert res_json["identifiability"]["fitted"] == list(res.identifiability.fitted)
         v = res_json["validation"]
         assert v["n_poses"] == v_set.n_poses and v["pose_ids"] == [str(i) for i in v_set.ids]
-        for key in ("before", "registered", "after"):
-            for stat, value in rep["validation"][key].items():
-                assert v[key][stat] == pytest.approx(value, abs=1e-9), (scheme, key, stat)
-        assert v["after"]["rms"] == pytest.approx(validation_stats(model, v_set)["rms"], abs=1e-9)
+        assert "histograms" not in v
         np.testing.assert_allclose(v["errors_after_mm"], prediction_errors(model, v_set), atol=1e-9)
         np.testing.assert_allclose(v["errors_before_mm"], prediction_errors(stored_nominal, v_set), atol=1e-9)
-        assert res_json["controller_table"] == robocal.controller_table(stored_nominal, model)
-        for axis in ("norm", "x", "y", "z"):
-            h = v["histograms"][axis]
-            assert sum(h["before"]) == sum(h["after"]) == v_set.n_poses
+        assert res_json["controller_table"] == [r.as_dict() for r in robocal.controller_table(stored_nominal, model)]
+        np.testing.assert_allclose(robot_from_dict(res_json["calibrated_robot_file"]).params, model.params,
+                                   rtol=0, atol=1e-12)
+        assert run["validation_key"] == RunResult.from_dict(res_json).validation_key()
     # d10 is the nominal model plus copied parameters: worse than full, better than nominal
     after = {s: worker_client.get(f"/api/runs/{c['run']['id']}").json()["result"]["validation"]["after"]["rms"]
              for s, c in created.items()}
@@ -168,6 +171,10 @@ def test_runs_match_library_compare_and_exports(worker_client: TestClient) -> No
     assert comp.status_code == 200, comp.text
     comp = comp.json()
     assert [r["scheme"] for r in comp["runs"]] == ["full", "d10", "t10"]
+    keys = {worker_client.get(f"/api/runs/{i}").json()["validation_key"] for i in ids}
+    assert keys == {comp["validation_key"]}            # one key: what compare accepts
+    assert {r["validation_key"] for r in listed["items"][:3]} == keys
+    assert listed["items"][3]["validation_key"] not in keys   # the split run validates elsewhere
     assert comp["pose_ids"] == [str(i) for i in vdata.ids]
     assert set(comp["errors_mm"]) == {"before", *map(str, ids)}
     for axis in ("norm", "x", "y", "z"):
@@ -378,3 +385,85 @@ def test_demo_seeds_an_empty_database_once(tmp_path) -> None:
         first = counts(factory)
     with TestClient(create_app(make_settings(tmp_path, seed_demo=True, workers=0))) as c:
         assert counts(c.app.state.session_factory) == first
+
+
+# --- the result in the OpenAPI document -----------------------------------------------------------
+def _conforms(value, schema: dict, components: dict, path: str = "result") -> None:
+    """`value` against an OpenAPI schema (the subset the document uses: $ref, anyOf, type,
+    properties/required, items, enum, const); an object may hold no property its schema
+    does not declare (so a stray field — old histograms, say — fails)."""
+    if "$ref" in schema:
+        return _conforms(value, components[schema["$ref"].rsplit("/", 1)[1]], components, path)
+    if "anyOf" in schema:
+        errors = []
+        for option in schema["anyOf"]:
+            try:
+                return _conforms(value, option, components, path)
+            except AssertionError as exc:
+                errors.append(str(exc))
+        raise AssertionError(f"{path}: matches none of anyOf: {errors}")
+    if "enum" in schema:
+        assert value in schema["enum"], f"{path}: {value!r} not in {schema['enum']}"
+    if "const" in schema:
+        assert value == schema["const"], f"{path}: {value!r} != {schema['const']!r}"
+    kind = schema.get("type")
+    checks = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
+    if kind in checks:
+        assert isinstance(value, checks[kind]), f"{path}: expected {kind}, got {type(value).__name__}"
+    elif kind == "integer":
+        assert isinstance(value, int) and not isinstance(value, bool), f"{path}: expected an integer, got {value!r}"
+    elif kind == "number":
+        assert isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value), \
+            f"{path}: expected a finite number, got {value!r}"
+    if kind == "object" and "properties" in schema:
+        props = schema["properties"]
+        missing = [k for k in schema.get("required", []) if k not in value]
+        assert not missing, f"{path}: missing {missing}"
+        extra = [k for k in value if k not in props]
+        assert not extra, f"{path}: undeclared {extra}"
+        for k, v in value.items():
+            _conforms(v, props[k], components, f"{path}.{k}")
+    if kind == "array" and "items" in schema:
+        for i, v in enumerate(value):
+            _conforms(v, schema["items"], components, f"{path}[{i}]")
+
+
+def test_openapi_declares_the_run_result_and_a_real_result_conforms(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    components = doc["components"]["schemas"]
+    assert "RunResult" in components and "RunResultDict" not in components
+    read = components["RunRead"]["properties"]["result"]
+    assert {"$ref": "#/components/schemas/RunResult"} in read["anyOf"]
+    unit = components["ParameterRow"]["properties"]["unit"]
+    assert unit["enum"] == ["mm", "deg"]                       # no rad on the wire
+    assert "scaled space" in components["IdentifiabilityReport"]["description"].lower()
+    assert "mm" in components["Stats"]["description"]
+    scheme_enum = components["SchemeRead"]["properties"]["name"]["enum"]
+    assert scheme_enum == [s["name"] for s in client.get("/api/schemes").json()["items"]]
+
+    factory = client.app.state.session_factory
+    nominal = nominal_robot()
+    robot_id = add_robot(factory, nominal)
+    ident, valid = simulated(nominal, 30, 10, seed=2)
+    cid, vid = add_campaign(factory, robot_id, ident), add_campaign(factory, robot_id, valid, "validation")
+    created = post_run(client, robot_id=robot_id, campaign_id=cid, validation_campaign_id=vid, scheme="d10")
+    run_in_process(factory, created["job"]["id"])
+    run = client.get(f"/api/runs/{created['run']['id']}").json()
+    _conforms(run["result"], {"$ref": "#/components/schemas/RunResult"}, components)
+    _conforms(run, {"$ref": "#/components/schemas/RunRead"}, components, "run")
+    listed = client.get("/api/runs", params={"include_parameters": True}).json()
+    _conforms(listed, {"$ref": "#/components/schemas/RunList"}, components, "list")
+    with pytest.raises(AssertionError, match="undeclared"):   # the check can fail
+        _conforms({**run["result"], "histograms": {}}, {"$ref": "#/components/schemas/RunResult"}, components)
+    with pytest.raises(AssertionError, match="not in"):
+        bad = {**run["result"], "parameters": [{**run["result"]["parameters"][0], "unit": "rad"}]}
+        _conforms(bad, {"$ref": "#/components/schemas/RunResult"}, components)
+
+
+def test_schemes_come_from_the_library(client: TestClient) -> None:
+    from robocal.schemes import SCHEMES
+
+    got = client.get("/api/schemes").json()
+    assert got["count"] == len(SCHEMES)
+    assert [(s["name"], s["label"], s["title"]) for s in got["items"]] == [(s.name, s.label, s.title) for s in SCHEMES]
+    assert [s["name"] for s in got["items"] if s["needs_compensable"]] == ["d10", "t10"]

@@ -290,13 +290,15 @@ def test_the_migration_summarises_the_results_stored_before_it(tmp_path: Path) -
                 conn.execute(text("INSERT INTO runs (id, robot_id, campaign_id, scheme, options, result, created_at) "
                                   "VALUES (:id, 1, 1, 'full', '{}', :result, '2026-01-01')"),
                              {"id": run_id, "result": res})
-        command.upgrade(cfg, "head")
+        command.upgrade(cfg, "9c41d6e2a5f7")  # the revision that adds the summary
         with engine.connect() as conn:
             summaries = dict(conn.execute(text("SELECT id, summary FROM runs ORDER BY id")).all())
     finally:
         engine.dispose()
     assert summaries[2] is None
-    assert json.loads(summaries[1]) == ResultSummary.of_result(result).model_dump()
+    assert json.loads(summaries[1]) == {   # the summary format of that revision
+        "validation": {"n_poses": 3, "before": stats, "registered": None, "after": stats},
+        "fit": {"rms_mm": 0.03, "iterations": 7, "converged": True}, "parameters": result["parameters"]}
 
 
 # --- ISO 9283 ---------------------------------------------------------------------------------

@@ -33,7 +33,8 @@ from robocal.io.datasets import bundled_dataset_path, load_dataset
 from robocal.kinematics import forward_kinematics
 from robocal.library import load_robot
 from robocal.measure.virtual import Instrument, measure, perturb, sample_joints
-from robocal.report import run_scheme, validation_stats
+from robocal.report import validation_stats
+from robocal.schemes import run_scheme
 from tests.support import free_port as _free_port
 from tests.support import robocal_command
 
@@ -280,8 +281,10 @@ def test_tracker_script_round_trip_matches_the_library(tmp_path: Path) -> None:
     nominal = load_robot("ur5").with_frames(tool={"x": 0.0, "y": 0.0, "z": 31.0})
     ident, valid = load_dataset(UR5_CSV).split(0.8, 0)
     model, result = run_scheme(nominal, ident, "t10")
-    expected = {"before": validation_stats(nominal, valid), "after": validation_stats(model, valid),
-                "registered": validation_stats(identify(nominal, ident, parameters="frames").robot, valid)}
+    # "registered" against a separate frames-only identification on the same poses
+    frames_only = identify(nominal, ident, parameters="frames").robot
+    expected = {part: validation_stats(robot, valid).as_dict()
+                for part, robot in (("before", nominal), ("after", model), ("registered", frames_only))}
     v = run["result"]["validation"]
     assert v["n_poses"] == valid.n_poses == 200
     assert v["pose_ids"] == [str(i) for i in valid.ids]
@@ -294,9 +297,13 @@ def test_tracker_script_round_trip_matches_the_library(tmp_path: Path) -> None:
             assert v[part][key] == pytest.approx(expected[part][key], abs=1e-6), (part, key)
     # and it is a calibration: millimetres before, a tenth of a millimetre after
     assert v["before"]["rms"] > 2.0 and v["after"]["rms"] < 0.25 * v["registered"]["rms"]
-    identified = {p["name"]: p["identified"] for p in run["result"]["parameters"]}
-    for name in result.selected:
-        assert identified[name] == pytest.approx(float(model.params[nominal.index(name)]), abs=1e-7), name
+    identified = {p["name"]: p for p in run["result"]["parameters"]}
+    for name in result.selected:   # mm, and deg for angles
+        i = nominal.index(name)
+        want = np.degrees(model.params[i]) if nominal.is_angle()[i] else model.params[i]
+        assert identified[name]["unit"] == ("deg" if nominal.is_angle()[i] else "mm")
+        tol = 1e-7 * (np.degrees(1.0) if nominal.is_angle()[i] else 1.0)   # 1e-7 mm / 1e-7 rad, as before
+        assert identified[name]["identified"] == pytest.approx(float(want), abs=tol), name
     assert run["result"]["fit"]["rms_mm"] == pytest.approx(result.rms_mm, abs=1e-6)
 
 

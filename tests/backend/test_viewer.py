@@ -29,6 +29,7 @@ from sqlalchemy import insert
 from websockets.exceptions import InvalidStatus
 
 import robocal
+from robocal.io.robot_file import robot_from_dict
 from robocal.kinematics import link_frames, tcp_position
 from robocal.measure.virtual import Instrument, measure, simulate_campaign
 from robocal.plan import sample_regular_joints
@@ -37,7 +38,6 @@ from backend.core.db import utcnow
 from backend.main import create_app
 from backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
 from backend.services.robots import load_robot_model
-from backend.services.runs import calibrated_model
 from backend.viewer import guard as viewer_guard
 from backend.viewer import server as viewer_server
 from backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
@@ -246,7 +246,8 @@ def _models(client: TestClient, run_id: int) -> tuple[robocal.Robot, robocal.Rob
     run = client.get(f"/api/runs/{run_id}").json()
     with client.app.state.session_factory() as s:
         nominal = load_robot_model(s, run["robot_id"])
-    return nominal, calibrated_model(nominal, run["result"]["parameters"]), run["result"]
+    # the calibrated arm is the run result's robot file, read by robocal
+    return nominal, robot_from_dict(run["result"]["calibrated_robot_file"]), run["result"]
 
 
 def _node(viewer: ViewerHandle, name: str):

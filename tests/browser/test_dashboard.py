@@ -1,7 +1,8 @@
 """The dashboard and the 3D view in Debian's Chromium, against a real `robocal serve`.
 
 1. The engineer's path, through the pages' forms: import a UR5 (tool z = 31 mm), create a
-   campaign, upload the shipped 1000-pose tracker grid, start a D-10 and a T-10 run, watch
+   campaign, preview (the server's reading: layout, first 20 poses, which the point table then
+   shows) and upload the shipped 1000-pose tracker grid, start a D-10 and a T-10 run, watch
    each run page's job progress finish, open their comparison from the home page: every
    histogram bar (read from the Plotly graph div's `data`) equals `GET /api/runs/compare`'s
    counts exactly, and the summary table shows the API's statistics as the page rounds them.
@@ -12,8 +13,9 @@
    127.0.0.1/localhost and the app's or the viewer's port.
 4. A fresh `robocal serve` with its demo: the home page lists the demo robot, campaigns and runs;
    the comparison of the three demo runs renders histograms equal to the API's.
-5. Error states: a CSV with a bad cell shows the API's line/column message; a run whose job
-   failed shows the job's error on its page.
+5. Error states: a CSV with a bad cell shows the API's line/column message, in the preview (the
+   server's, on choosing the file) and on upload; a run whose job failed shows the job's error
+   on its page.
 6. Screenshots of the comparison page and of the 3D view land in docs/screenshots/.
 """
 
@@ -41,6 +43,11 @@ STAT_KEYS = ("mean", "rms", "std", "max", "p95", "mae_x", "mae_y", "mae_z")
 HIST_KEYS = ("norm", "x", "y", "z")
 FINISHED = ("succeeded", "failed", "cancelled")
 RUN_TIMEOUT_MS = 120_000
+
+GRID_LAYOUT = ("tracker-grid layout (recognised from the header): position = x_t + x_dif (the nominal target plus "
+               "the tracker's measured deviation), in mm; joints joint_1…joint_6 in deg; pose ids from step_order")
+POINT_COLUMNS = ["seq", "pose id", *(f"q{j} (°)" for j in range(1, 7)), "x (mm)", "y (mm)", "z (mm)", "weight",
+                 "cycle", "target"]
 
 # what the engineer's path created, for the tests that follow it (each can also run alone)
 STATE: dict[str, Any] = {}
@@ -307,13 +314,23 @@ def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Wor
     assert page.text_content("#campaign-poses").strip().endswith("0")
     page.set_input_files("#upload-file", str(UR5_CSV))
     page.wait_for_selector("#upload-preview-table")
-    assert table_header(page, "#upload-preview-table")[:4] == ["step_order", "x_t", "y_t", "z_t"]
+    # the preview is the server's reading: the layout and what it means, the first 20 poses as stored
+    assert page.text_content("#upload-preview-layout") == f"Layout: {GRID_LAYOUT}"
+    assert (f"{UR5_CSV.name}: 1000 pose(s) (first 20 shown); split on comma, decimal point; units length mm, "
+            f"angle deg, joint deg; pose ids from the file.") in page.text_content("#upload-preview-summary")
+    assert page.text_content("#upload-preview-header") == "File header: " + UR5_CSV.read_text().splitlines()[0].replace(",", ", ")
+    assert table_header(page, "#upload-preview-table") == POINT_COLUMNS
+    previewed = table_rows(page, "#upload-preview-table")
+    assert len(previewed) == 20
     page.click("#upload-submit")
     page.wait_for_selector("#upload-success")
     assert f"Added 1000 pose(s) from {UR5_CSV.name}; the campaign now holds 1000." in page.text_content("#upload-success")
+    assert f"Read as: {GRID_LAYOUT}." in page.text_content("#upload-success")
     page.wait_for_function("() => /of 1000$/.test(document.getElementById('points-range').textContent)")
     assert page.text_content("#campaign-poses").strip().endswith("1000")
     assert len(table_rows(page, "#points-table")) == 50
+    assert table_header(page, "#points-table") == POINT_COLUMNS
+    assert table_rows(page, "#points-table")[:20] == previewed   # what the preview showed is what was stored
     with bench.api() as c:
         campaign = check(c.get(f"/api/campaigns/{campaign_id}"), 200)
         first = check(c.get(f"/api/campaigns/{campaign_id}/measurements", params={"limit": 1}), 200)["items"][0]
@@ -463,6 +480,12 @@ def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:  
     page.goto(f"{bench.url}/campaigns/{campaign_id}")
     page.wait_for_selector("#points-box .state.empty")
     page.set_input_files("#upload-file", files=[{"name": "bad.csv", "mimeType": "text/csv", "buffer": content}])
+    # the preview gives the upload's own refusal, and the file's header as the server read it
+    page.wait_for_selector("#upload-preview-error .state.error")
+    shown = page.text_content("#upload-preview-error")
+    assert detail in shown and "HTTP 422" in shown, shown
+    assert page.text_content("#upload-preview-header") == "File header: " + content.decode().splitlines()[0].replace(",", ", ")
+    assert page.locator("#upload-preview-table").count() == 0
     page.click("#upload-submit")
     page.wait_for_selector("#upload-error .state.error")
     shown = page.text_content("#upload-error")
@@ -478,13 +501,20 @@ def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:  
     upload = [{"name": "ur5_default.csv", "mimeType": "text/csv", "buffer": content}]
     page.set_input_files("#upload-file", files=upload)
     page.select_option("#upload-length-unit", "m")
+    page.wait_for_function("() => /declared units/.test(document.getElementById('upload-preview').textContent)")
     page.click("#upload-submit")
     page.wait_for_function("() => /declared units/.test(document.getElementById('upload-error').textContent)")
     r = api_upload(bench, campaign_id, "ur5_default.csv", content, length_unit="m", angle_unit="deg",
                    decimal=".", format="auto")
     assert r.status_code == 422 and r.json()["detail"] in page.text_content("#upload-error"), r.text
+    assert r.json()["detail"] in page.text_content("#upload-preview-error")
     assert page.text_content("#campaign-poses").strip().endswith("0")
     page.select_option("#upload-length-unit", "mm")
+    page.wait_for_selector("#upload-preview-table")
+    assert page.text_content("#upload-preview-layout") == (
+        "Layout: default layout (recognised from the header): joints q1…q6 in deg; position = (x, y, z) in mm; "
+        "pose ids from 'id'")
+    assert len(table_rows(page, "#upload-preview-table")) == 20
     page.click("#upload-submit")
     page.wait_for_selector("#upload-success")
     assert f"Added {n} pose(s) from ur5_default.csv; the campaign now holds {n}." in page.text_content("#upload-success")

@@ -80,18 +80,26 @@ def test_target_correction_lands_on_target_when_the_model_is_true(rs010n, campai
 
 
 def test_controller_table_in_degrees_and_mm(rs010n, campaign):
+    """Rows hold internal units (mm / rad); their edge form, and the CSV, mm / deg."""
     true, data, _ = campaign
     comp = d10(rs010n, identify(rs010n, data))
     rows = controller_table(rs010n, comp)
-    by_name = {r["name"]: r for r in rows}
-    assert [r["name"] for r in rows[:10]] == list(rs010n.compensable)
+    assert [r.name for r in rows[:10]] == list(rs010n.compensable)
     i = rs010n.index("theta_off[2]")
+    internal = {r.name: r for r in rows}
+    assert internal["theta_off[2]"].unit == "rad"
+    assert internal["theta_off[2]"].delta == pytest.approx(comp.params[i] - rs010n.params[i], abs=1e-15)
+    edge = [r.as_dict() for r in rows]
+    by_name = {r["name"]: r for r in edge}
     assert by_name["theta_off[2]"]["unit"] == "deg"
     assert by_name["theta_off[2]"]["delta"] == pytest.approx(np.degrees(comp.params[i] - rs010n.params[i]))
-    assert by_name["d[4]"]["unit"] == "mm"
+    assert by_name["theta_off[2]"]["compensated"] == np.degrees(comp.params[i])   # the one converter: numpy's
+    assert by_name["d[4]"]["unit"] == "mm" and by_name["d[4]"]["nominal"] == rs010n.value("d[4]")
+    assert [type(r).from_dict(d).as_dict() for r, d in zip(rows, edge, strict=True)] == edge  # exact round trip
     parsed = list(csv.DictReader(io.StringIO(controller_table_csv(rows))))
     assert len(parsed) == len(rows)
-    assert float(parsed[0]["compensated"]) == pytest.approx(rows[0]["compensated"], rel=1e-8)
+    assert float(parsed[0]["compensated"]) == pytest.approx(edge[0]["compensated"], rel=1e-8)
+    assert {p["name"]: p["unit"] for p in parsed}["theta_off[2]"] == "deg"
 
 
 def test_bad_input(rs010n, campaign):

@@ -459,3 +459,80 @@ def test_public_api():
     with pytest.raises(Exception):
         error_stats(np.ones((2, 3))).mean = 0.0  # frozen
     assert isinstance(error_stats(np.ones((2, 3))), ErrorStats)
+
+
+# ---------------------------------------------------------------- error histograms, ISO at joints
+
+
+def test_error_histograms_share_edges_per_axis():
+    rng = np.random.default_rng(3)
+    errors = {"before": rng.normal(0, 2.0, (40, 3)), "after": rng.normal(0, 0.1, (40, 3))}
+    hist = metrics.error_histograms(errors, bins=8)
+    assert list(hist) == ["norm", "x", "y", "z"]
+    norms = {k: [math.sqrt(sum(c * c for c in e)) for e in v.tolist()] for k, v in errors.items()}
+    top = max(max(v) for v in norms.values())
+    np.testing.assert_allclose(hist["norm"].edges, np.linspace(0.0, top, 9), rtol=0, atol=1e-12)
+    for k in errors:
+        assert int(hist["norm"].counts[k].sum()) == 40 and int(hist["x"].counts[k].sum()) == 40
+    m = max(abs(e[0]) for v in errors.values() for e in v.tolist())
+    assert hist["x"].edges[0] == pytest.approx(-m) and hist["x"].edges[-1] == pytest.approx(m)
+    d = hist["y"].as_dict()
+    assert set(d) == {"edges", "before", "after"} and len(d["before"]) == 8
+    json.dumps(d)
+    with pytest.raises(ValueError, match=r"expected errors\['after'\] with shape \(N, 3\)"):
+        metrics.error_histograms({"before": np.zeros((2, 3)), "after": np.zeros(3)})
+
+
+def test_commanded_poses_average_the_repeats_of_each_point():
+    rng = np.random.default_rng(5)
+    ids = np.array([0, 1, 0, 1, 0])
+    R = Rotation.from_rotvec(rng.normal(0, 0.01, (5, 3))).as_matrix()
+    T = np.tile(np.eye(4), (5, 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = rng.normal(0, 10.0, (5, 3))
+    p, Rc = metrics.commanded_poses(T, ids)
+    for t in (0, 1):
+        rows = [i for i in range(5) if ids[i] == t]
+        mean = [sum(T[i, k, 3] for i in rows) / len(rows) for k in range(3)]
+        for i in rows:
+            np.testing.assert_allclose(p[i], mean, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(Rc[i], Rotation.from_matrix(R[rows]).mean().as_matrix(), atol=1e-12)
+    with pytest.raises(ValueError, match=r"expected T_model \(N, 4, 4\) and target_ids \(N,\)"):
+        metrics.commanded_poses(T, ids[:3])
+
+
+def test_iso9283_at_joints_in_the_given_frames_and_in_degrees():
+    from robocal.library import load_robot
+    from robocal.measure.sets import MeasurementSet
+    from robocal.measure.virtual import measure_exact, sample_joints
+
+    ur5 = load_robot("ur5")
+    true = ur5.with_params({"a[2]": ur5.value("a[2]") + 1.0, "base.x": 500.0, "base.rz": 0.1})
+    q = np.repeat(sample_joints(ur5, 4, 7), 3, axis=0)
+    exact = measure_exact(true, q)
+    rng = np.random.default_rng(1)
+    rot = np.array([Rotation.from_rotvec(rng.normal(0, 1e-4, 3)).as_matrix() @ R for R in exact.rotation])
+    data = MeasurementSet(q=q, position=exact.position, rotation=rot, cycle=np.tile([0, 1, 2], 4),
+                          target=np.repeat(np.arange(4), 3))
+    res = metrics.iso9283_at_joints(ur5, data, frames=true)
+    # commanded: the nominal kinematics in the true frames, so AP is the kinematic error (a[2])
+    nominal_in_frames = ur5.with_params({n: true.value(n) for n in ur5.frame_parameter_names()})
+    from robocal.kinematics import forward_kinematics
+    points = q[::3]
+    want = np.linalg.norm(forward_kinematics(true, points)[:, :3, 3]
+                          - forward_kinematics(nominal_in_frames, points)[:, :3, 3], axis=1)
+    np.testing.assert_allclose([pt.AP for pt in res.points], want, rtol=1e-9)
+    d = res.as_dict()
+    for pt, wire in zip(res.points, d["points"], strict=True):
+        np.testing.assert_array_equal(wire["AP_abc"], np.degrees(pt.AP_abc))   # rad inside, deg out
+        np.testing.assert_array_equal(wire["RP_abc"], np.degrees(pt.RP_abc))
+    # without frames: the base fitted to these points (Kabsch), then the same averaging
+    from robocal.registration import register_base
+    self_fit = metrics.iso9283_at_joints(ur5, data)
+    cmd, R_cmd = metrics.commanded_poses(forward_kinematics(ur5.with_params(register_base(ur5, data)[0]), q),
+                                         data.target)
+    direct = iso9283(data.position, cmd, data.target, cycles=data.cycle, R_attained=rot, R_commanded=R_cmd)
+    assert [pt.AP for pt in self_fit.points] == [pt.AP for pt in direct.points]
+    assert max(pt.AP for pt in self_fit.points) != pytest.approx(max(want))
+    with pytest.raises(ValueError, match="needs 'cycle' and 'target'"):
+        metrics.iso9283_at_joints(ur5, MeasurementSet(q=q, position=exact.position))

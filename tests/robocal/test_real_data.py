@@ -24,9 +24,9 @@ def ur5_split():
 def test_ur5_mdh_calibration_reaches_a_tenth_of_a_millimetre(ur5_split):
     ident, valid = ur5_split
     nominal = load_robot("ur5").with_frames(tool={"z": 31.0})  # the SMR 31 mm out on the flange
-    before = validation_stats(nominal, valid)
+    before = validation_stats(nominal, valid).as_dict()
     res = identify(nominal, ident)
-    after = validation_stats(res.robot, valid)
+    after = validation_stats(res.robot, valid).as_dict()
     # the dataset's own README: 2.57 mm uncalibrated; a plain MDH + base + tool gets ~0.1 mm
     assert 2.0 < before["mean"] < 3.2
     assert after["mean"] < 0.13
@@ -50,6 +50,10 @@ def test_cli_identify_json(tmp_path):
     v = rep["validation"]
     assert v["after"]["mean"] < v["registered"]["mean"] < v["before"]["mean"]
     assert rep["identifiability"]["rank"] <= rep["identifiability"]["n_parameters"]
+    # the wire form: angles in deg, the calibrated robot file, no histograms
+    assert {p["unit"] for p in rep["parameters"]} == {"mm", "deg"}
+    assert rep["calibrated_robot_file"]["units"] == {"length": "mm", "angle": "deg"}
+    assert "histograms" not in v and v["registered"]["n"] == v["n_poses"] == 200
 
 
 def test_cli_reports_bad_input_without_a_traceback(tmp_path):

@@ -2,7 +2,8 @@
 
 Uploads are read from the request stream by `backend.api.uploads` (HTTP plumbing: the CSV
 part spooled chunk by chunk, 413 as soon as it passes `settings.upload_limit_bytes`). The
-parsing and storing run in the service, in a worker thread (never in the event loop).
+service has robocal read the file and stores it, in a worker thread (never in the event
+loop). The preview of a CSV upload is `backend.api.routes.previews`.
 """
 
 from __future__ import annotations
@@ -11,15 +12,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
-from pydantic import ValidationError
-from starlette.datastructures import FormData, UploadFile
 
 from ...errors import BadInput
 from ...schemas.campaigns import (
     CampaignCreate,
     CampaignList,
     CampaignRead,
-    CsvUploadOptions,
     MeasurementList,
     SimulateCreate,
     SimulateStarted,
@@ -28,42 +26,23 @@ from ...schemas.campaigns import (
 from ...schemas.common import MAX_ID
 from ...schemas.jobs import JobRead
 from ...services import campaigns as service
+from ...services import iso9283 as iso
 from ...services import simulate as simulation
 from ...services import uploads
 from ..deps import SessionDep, SettingsDep, WriteGuard
 from ..params import CampaignIdPath, RobotIdQuery, RunIdQuery
 from ..routing import IdRoute
-from ..uploads import display_name, read_form, read_json
+from ..uploads import CSV_FORM_FIELDS, CSV_FORM_SCHEMA, csv_form, display_name, read_form, read_json
 
 router = APIRouter(route_class=IdRoute, tags=["campaigns"])
 
-FORM_FIELDS = tuple(CsvUploadOptions.model_fields)
 _NOT_FOUND = {404: {"description": "unknown campaign id"}}
 
 _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
-    "multipart/form-data": {"schema": {"type": "object", "additionalProperties": False, "required": ["file"], "properties": {
-        "file": {"type": "string", "format": "binary", "description": "measurement CSV (UTF-8)"},
-        "columns": {"type": "string", "description": "JSON column map (robocal ColumnMap.from_mapping)"},
-        "length_unit": {"type": "string", "default": "mm"}, "angle_unit": {"type": "string", "default": "deg"},
-        "joint_unit": {"type": "string", "description": "default: angle_unit"},
-        "delimiter": {"type": "string", "description": "',', ';' or 'tab'; default: sniffed from the header"},
-        "decimal": {"type": "string", "default": "."},
-        "format": {"type": "string", "enum": ["auto", "tracker-grid", "ipa-6d", "default"], "default": "auto"}}}},
+    "multipart/form-data": CSV_FORM_SCHEMA,
     "application/json": {"schema": {"type": "object", "required": ["units", "poses"], "properties": {
         "units": {"type": "object", "example": {"length": "mm", "angle": "deg"}},
         "poses": {"type": "array", "items": {"type": "object"}}}}}}}}
-
-
-def _csv_options(form: FormData) -> tuple[UploadFile, CsvUploadOptions]:
-    file = form.get("file")
-    if not isinstance(file, UploadFile):
-        raise BadInput("file: missing, expected the CSV as a file part named 'file'")
-    fields = {k: v for k, v in form.items() if k != "file" and v != ""}
-    try:
-        return file, CsvUploadOptions(**fields)
-    except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}, got {e['input']!r}" for e in exc.errors())
-        raise BadInput(f"form field(s): {problems} (expected 'file' and some of {list(FORM_FIELDS)})") from None
 
 
 # --- routes ----------------------------------------------------------------------------------
@@ -120,9 +99,9 @@ async def upload_measurements(campaign_id: CampaignIdPath, request: Request, ses
     if not content_type.startswith("multipart/form-data"):
         raise BadInput(f"Content-Type: expected multipart/form-data (CSV file) or application/json, "
                        f"got {content_type or 'none'!r}")
-    form = await read_form(request, limit, max_fields=len(FORM_FIELDS))
+    form = await read_form(request, limit, max_fields=len(CSV_FORM_FIELDS))
     try:
-        file, options = _csv_options(form)
+        file, options = csv_form(form)
         return await run_in_threadpool(lambda: uploads.upload_csv(
             session, campaign_id=campaign_id, file=file.file, filename=display_name(file.filename), options=options))
     finally:
@@ -154,9 +133,9 @@ def close_campaign(campaign_id: CampaignIdPath, session: SessionDep) -> Campaign
 @router.get("/api/campaigns/{campaign_id}/iso9283", summary="ISO 9283 accuracy and repeatability",
             responses={**_NOT_FOUND, 422: {"description": "the campaign has no cycle / target data"}})
 def iso9283(campaign_id: CampaignIdPath, session: SessionDep, frame_run_id: RunIdQuery = None) -> dict[str, Any]:
-    """AP and RP per commanded point (mm; orientation terms in rad) for cycle data.
+    """AP and RP per commanded point (mm; orientation terms in deg) for cycle data.
 
     `frame_run_id`: a finished run whose base/tool frames register this tracker set-up;
     without it the base is fitted to the cycle points themselves and AP understates the
     absolute error."""
-    return service.iso9283_report(session, campaign_id=campaign_id, frame_run_id=frame_run_id)
+    return iso.iso9283_report(session, campaign_id=campaign_id, frame_run_id=frame_run_id)

@@ -19,6 +19,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.templating import Jinja2Templates
 
 from frontend import TEMPLATES_DIR
+from robocal.schemes import SCHEMES
 
 from ..params import CampaignIdPath, RobotIdPath, RunIdPath
 from ..routing import IdRoute
@@ -67,7 +68,8 @@ def robot_page(request: Request, robot_id: RobotIdPath) -> HTMLResponse:
 
 @router.get("/campaigns/{campaign_id}", response_class=HTMLResponse)
 def campaign_page(request: Request, campaign_id: CampaignIdPath) -> HTMLResponse:
-    return _page(request, "campaign.html", f"Campaign {campaign_id}", plots=True, campaign_id=campaign_id)
+    return _page(request, "campaign.html", f"Campaign {campaign_id}", plots=True, campaign_id=campaign_id,
+                 schemes=SCHEMES)
 
 
 @router.get("/campaigns/{campaign_id}/iso", response_class=HTMLResponse)

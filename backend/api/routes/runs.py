@@ -2,18 +2,28 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
+from robocal.schemes import SCHEMES
+
 from ...schemas.jobs import JobRead
-from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunSummary
+from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunSummary, SchemeList, SchemeRead
 from ...services import runs as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
 from ..params import CampaignIdQuery, RobotIdQuery, RunIdPath
 from ..routing import IdRoute
 
 router = APIRouter(route_class=IdRoute, tags=["runs"])
+
+
+@router.get("/api/schemes", summary="List the compensation schemes", response_model=SchemeList)
+def list_schemes() -> SchemeList:
+    """The schemes a run takes (`scheme`), in display order, with a short label and a title."""
+    items = [SchemeRead.model_validate(asdict(s)) for s in SCHEMES]
+    return SchemeList(items=items, count=len(items))
 
 
 @router.post("/api/runs", summary="Start an identification run", status_code=status.HTTP_202_ACCEPTED,
@@ -53,5 +63,5 @@ def compare_runs(session: SessionDep, ids: str = Query(description="comma-separa
 @router.get("/api/runs/{run_id}", summary="Read a run", response_model=RunRead,
             responses={404: {"description": "unknown run id"}})
 def get_run(run_id: RunIdPath, session: SessionDep) -> RunRead:
-    """The run, its job's status, and its result once the job succeeded (mm / rad, see `unit`)."""
+    """The run, its job's status, and its result once the job succeeded (mm / deg)."""
     return RunRead.from_row(service.get_run(session, run_id=run_id))
