@@ -95,7 +95,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.worker_pool = pool
         app.state.viewer = None
         if settings.viewer:
-            from .viewer.server import start_viewer
+            from .viewer.start import start_viewer
 
             # viser binds and spawns its own loop: off the event loop
             app.state.viewer = await asyncio.to_thread(start_viewer, settings=settings, factory=factory)

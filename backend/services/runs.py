@@ -165,7 +165,7 @@ def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
 def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int | None = None) -> list[RunRow]:
     """Runs, oldest first, with their jobs. The result column is not read (its size grows with
     the validation poses): a listing shows `RunRow.summary`; `run.result` loads on access."""
-    stmt = select(RunRow).options(selectinload(RunRow.job), defer(RunRow.result)).order_by(RunRow.id)
+    stmt = select(RunRow).options(selectinload(RunRow.job), selectinload(RunRow.robot), defer(RunRow.result)).order_by(RunRow.id)
     if robot_id is not None:
         stmt = stmt.where(RunRow.robot_id == robot_id)
     if campaign_id is not None:

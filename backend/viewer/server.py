@@ -1,9 +1,10 @@
-"""The 3D viewer: a viser server started with the workbench, one identification run at a time.
+"""The 3D viewer: `ViewerHandle`, one identification run at a time on a running viser server.
 
-`start_viewer(settings=, factory=)` binds viser on `settings.host` / `settings.viewer_port`
-(viser silently takes the next free port when that one is busy: the real one is read back
-with `get_port()`), builds the GUI and returns a `ViewerHandle` — or None, logged, when
-viser cannot start (the app runs on without its 3D view).
+`backend.viewer.start.start_viewer(settings=, factory=)` binds viser on `settings.host` /
+`settings.viewer_port` (viser silently takes the next free port when that one is busy: the
+real one is read back with `get_port()`) and returns a handle — or None, logged, when viser
+cannot start (the app runs on without its 3D view). The widgets are `gui.py`'s, what a run
+shows is read by `runs.py`, the scene primitives are `scene.py`'s.
 
 What a browser sees (state shared by every tab — viser's default):
   run selector (finished runs, refreshed from the database on every connection and on
@@ -34,28 +35,22 @@ from __future__ import annotations
 
 import ipaddress
 import logging
-import math
-import socket
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
 import viser
 from sqlalchemy.orm import Session, sessionmaker
 
-from robocal.kinematics import link_frames, tcp_position
+from robocal.kinematics import link_frames
 from robocal.robot import Robot
 from robocal.units import edge_unit, from_edge, to_edge
 
 from ..core.config import Settings
 from ..errors import Conflict, NotFound
-from ..models import JobStatus
-from ..services.campaigns import load_measurements
-from ..services.robots import load_robot_model
-from ..services.runs import finished_result, list_runs
-from .guard import ViewerGuard, start_guarded_viser
+from .gui import FREE_JOINTS, NO_RUNS, Syncing, ViewerGui, build_gui, home_joints
+from .runs import RunView, finished_run_labels, load_run_view
 from .scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, to_scene_m
 from .text import Markdown, SafeGui, to_plain
 
@@ -65,117 +60,7 @@ log = logging.getLogger("robocal.viewer")
 NOMINAL, CALIBRATED, MEASURED = "/nominal", "/calibrated", "/measured"
 RESIDUALS_CALIBRATED, RESIDUALS_NOMINAL = "/residuals/calibrated", "/residuals/nominal"
 
-NO_RUNS = "(no finished run yet)"
-FREE_JOINTS = "(sliders)"
-START_TIMEOUT_S = 15.0
 SELECT_TIMEOUT_S = 60.0
-DEFAULT_EXAGGERATION = 100.0
-
-LEGEND = Markdown("""\
-<span style="color:rgb{n}">■</span> nominal model ·
-<span style="color:rgb{c}">■</span> calibrated model ·
-<span style="color:rgb{m}">●</span> measured TCP (validation poses)
-
-Error lines start at each model's predicted TCP and point toward the measurement,
-× the exaggeration (orange: measured − calibrated, grey-blue: measured − nominal).
-Lengths in the scene are metres. The arms are true to their models (they differ by
-millimetres) unless "Arm difference ×" moves the calibrated one k times as far from the nominal.
-""".format(n=NOMINAL_COLOR, c=CALIBRATED_COLOR, m=MEASURED_COLOR))
-
-
-# --- what a run shows (read through the services) -------------------------------------------
-@dataclass(frozen=True, eq=False)
-class RunView:
-    """One finished run, ready to draw: robots and the validation poses (rad / mm)."""
-
-    run_id: int
-    scheme: str
-    nominal: Robot
-    calibrated: Robot
-    pose_ids: tuple[str, ...]
-    q: np.ndarray              # (N, n_joints) rad / mm
-    measured_mm: np.ndarray    # (N, 3) measured TCP positions
-    rms_before_mm: float | None = None
-    rms_after_mm: float | None = None
-    missing_pose_ids: tuple[str, ...] = ()
-
-    @property
-    def nominal_mm(self) -> np.ndarray:
-        """(N, 3) TCP positions the nominal model predicts at the validation poses."""
-        return tcp_position(self.nominal, self.q) if len(self.q) else np.zeros((0, 3))
-
-    @property
-    def calibrated_mm(self) -> np.ndarray:
-        """(N, 3) TCP positions the calibrated model predicts at the validation poses."""
-        return tcp_position(self.calibrated, self.q) if len(self.q) else np.zeros((0, 3))
-
-    def summary(self) -> Markdown:
-        rms = Markdown("")
-        if self.rms_before_mm is not None and self.rms_after_mm is not None:
-            rms = Markdown(" · RMS {:.3f} → {:.3f} mm").format(self.rms_before_mm, self.rms_after_mm)
-        missing = Markdown(" ({} no longer stored)" if self.missing_pose_ids else "").format(len(self.missing_pose_ids))
-        return Markdown("**Run #{}** · {} · {}  \nvalidation: {} poses{}{}").format(
-            self.run_id, self.scheme, self.nominal.name, len(self.pose_ids), missing, rms)
-
-
-def load_run_view(session: Session, run_id: int) -> RunView:
-    """The run's nominal and calibrated robots and its validation poses.
-
-    Raises:
-        NotFound: unknown run. Conflict: the run has no result (not succeeded).
-    """
-    run, result = finished_result(session, run_id=run_id)
-    nominal = load_robot_model(session, run.robot_id)
-    validation = result.validation
-    wanted = list(validation.pose_ids) if validation is not None else []
-    # the validation poses: the validation campaign's, or the held-out part of the split
-    data = load_measurements(session, run.validation_campaign_id or run.campaign_id)
-    index = {str(pid): i for i, pid in enumerate(data.ids)}
-    found = [p for p in wanted if p in index]
-    rows = np.array([index[p] for p in found], dtype=int)
-    return RunView(run_id=run.id, scheme=run.scheme, nominal=nominal, calibrated=result.calibrated_robot(),
-                   pose_ids=tuple(found), q=data.q[rows].reshape(len(rows), nominal.n_joints),
-                   measured_mm=data.position[rows].reshape(len(rows), 3),
-                   rms_before_mm=None if validation is None else _finite(validation.before.position.rms),
-                   rms_after_mm=None if validation is None else _finite(validation.after.position.rms),
-                   missing_pose_ids=tuple(p for p in wanted if p not in index))
-
-
-def finished_run_labels(session: Session) -> dict[str, int]:
-    """Dropdown label (as the selector shows it) -> run id of every succeeded run, newest first."""
-    out: dict[str, int] = {}
-    for run in reversed(list_runs(session)):
-        if run.job is None or run.job.status is not JobStatus.SUCCEEDED or run.result is None:
-            continue
-        rms = _finite(((run.result.get("validation") or {}).get("after") or {}).get("rms"))
-        tail = "" if rms is None else f" · {rms:.3f} mm"
-        out[to_plain(f"#{run.id} {run.scheme} · {run.result.get('robot', run.robot_id)}{tail}")] = run.id
-    return out
-
-
-def _finite(x: Any) -> float | None:
-    return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
-
-
-# --- GUI -----------------------------------------------------------------------------------
-@dataclass
-class ViewerGui:
-    """The viser GUI handles (shared by every tab)."""
-
-    run: Any
-    refresh: Any
-    info: Any
-    exaggeration: Any
-    arm_exaggeration: Any
-    show_nominal: Any
-    show_calibrated: Any
-    show_measured: Any
-    show_residuals_calibrated: Any
-    show_residuals_nominal: Any
-    pose: Any
-    zero: Any
-    joints_folder: Any
-    joints: list[Any] = field(default_factory=list)
 
 
 class ViewerHandle:
@@ -228,7 +113,7 @@ class ViewerHandle:
         """
         if run_id is not None:
             self.select_run(run_id, timeout=timeout)
-        return f"http://{_url_host(host or self._settings.host)}:{self.port}/"
+        return f"http://{url_host(host or self._settings.host)}:{self.port}/"
 
     def select_run(self, run_id: int, *, wait: bool = True, timeout: float = SELECT_TIMEOUT_S
                    ) -> RunView | Future:
@@ -284,8 +169,8 @@ class ViewerHandle:
         fut.set_exception(RuntimeError("the 3D viewer is stopped"))
         return fut
 
-    def _sync(self) -> "_Syncing":
-        return _Syncing(self._local)
+    def _sync(self) -> Syncing:
+        return Syncing(self._local)
 
     def _refresh_runs(self) -> dict[str, int]:
         with self._factory() as session:
@@ -317,7 +202,7 @@ class ViewerHandle:
             if key != self._joint_key:
                 self._rebuild_joint_sliders(robot)
                 self._joint_key = key
-                self._q = _home(robot)
+                self._q = home_joints(robot)
             self._q = np.clip(self._q, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
             self._write_sliders()
             self.gui.info.content = view.summary()
@@ -366,7 +251,7 @@ class ViewerHandle:
 
     def _zero(self) -> None:
         if self._run is not None:
-            self._set_joints(_home(self._run.nominal))
+            self._set_joints(home_joints(self._run.nominal))
 
     def _redraw_arms(self) -> None:
         if self._run is not None:
@@ -422,36 +307,8 @@ class ViewerHandle:
 
     # --- GUI ----------------------------------------------------------------------------------
     def _build_gui(self) -> ViewerGui:
-        gui = self._gui_api
-        gui.configure_theme(control_width="medium", show_share_button=False)  # no internet on a cell PC
-        gui.add_markdown(Markdown("**robocal** · nominal vs calibrated arm"))
-        run = gui.add_dropdown("Run", [NO_RUNS], hint="finished identification runs, newest first")
-        refresh = gui.add_button("Refresh runs", hint="re-read the finished runs from the database")
-        info = gui.add_markdown("No run selected.")
-        with gui.add_folder("Display"):
-            exaggeration = gui.add_slider("Error ×", min=1.0, max=1000.0, step=1.0,
-                                          initial_value=DEFAULT_EXAGGERATION,
-                                          hint="error vectors are drawn this many times longer")
-            arm_exaggeration = gui.add_slider(
-                "Arm difference ×", min=1.0, max=1000.0, step=1.0, initial_value=1.0,
-                hint="1: both arms true to their models; k: the calibrated arm drawn k times as far from the nominal")
-            show_nominal = gui.add_checkbox("Nominal arm", True)
-            show_calibrated = gui.add_checkbox("Calibrated arm", True)
-            show_measured = gui.add_checkbox("Measured points", True)
-            show_res_cal = gui.add_checkbox("Errors: measured − calibrated", True)
-            show_res_nom = gui.add_checkbox("Errors: measured − nominal", True)
-        joints_folder = gui.add_folder("Joints")
-        with joints_folder:
-            pose = gui.add_dropdown("Pose", [FREE_JOINTS], hint="put both arms at a validation pose")
-            zero = gui.add_button("Zero joints")
-        gui.add_markdown(LEGEND)
-        self.server.scene.add_grid("/grid", width=4.0, height=4.0, cell_size=0.1, section_size=0.5)
-
-        g = ViewerGui(run=run, refresh=refresh, info=info, exaggeration=exaggeration,
-                      arm_exaggeration=arm_exaggeration, show_nominal=show_nominal,
-                      show_calibrated=show_calibrated, show_measured=show_measured,
-                      show_residuals_calibrated=show_res_cal, show_residuals_nominal=show_res_nom,
-                      pose=pose, zero=zero, joints_folder=joints_folder)
+        g = build_gui(self._gui_api, self.server)
+        run, pose = g.run, g.pose
 
         @run.on_update
         def _(_event: Any) -> None:
@@ -461,13 +318,14 @@ class ViewerHandle:
             if run_id is not None and (self._run is None or self._run.run_id != run_id):
                 self._submit(self._select_reporting, run_id)
 
-        refresh.on_click(lambda _e: self._submit(self._refresh_runs))
-        exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_measurements))
-        arm_exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_arms))
-        for box in (show_nominal, show_calibrated, show_measured, show_res_cal, show_res_nom):
+        g.refresh.on_click(lambda _e: self._submit(self._refresh_runs))
+        g.exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_measurements))
+        g.arm_exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_arms))
+        for box in (g.show_nominal, g.show_calibrated, g.show_measured, g.show_residuals_calibrated,
+                    g.show_residuals_nominal):
             box.on_update(lambda _e: None if self._syncing() else self._submit(self._apply_visibility))
         pose.on_update(lambda _e: None if self._syncing() else self._submit(self._go_to_pose, pose.value))
-        zero.on_click(lambda _e: self._submit(self._zero))
+        g.zero.on_click(lambda _e: self._submit(self._zero))
         return g
 
     def _select_reporting(self, run_id: int) -> None:
@@ -483,7 +341,7 @@ class ViewerHandle:
         for s in self.gui.joints:
             s.remove()
         self.gui.joints = []
-        home = _home(robot)
+        home = home_joints(robot)
         with self.gui.joints_folder:
             for i, (unit, (lo, hi), q0) in enumerate(zip(robot.joint_units, robot.joint_limits, home, strict=True)):
                 slider = self._gui_api.add_slider(
@@ -511,28 +369,7 @@ class ViewerHandle:
         return bool(getattr(self._local, "syncing", False))
 
 
-class _Syncing:
-    """While active on this thread, GUI callbacks ignore the values we write ourselves
-    (viser calls `on_update` synchronously when Python assigns `.value`)."""
-
-    def __init__(self, local: threading.local) -> None:
-        self._local = local
-
-    def __enter__(self) -> None:
-        self._before = getattr(self._local, "syncing", False)
-        self._local.syncing = True
-
-    def __exit__(self, *_exc: object) -> None:
-        self._local.syncing = self._before
-
-
-def _home(robot: Robot) -> np.ndarray:
-    """Zero joints, moved into the limits where zero lies outside them."""
-    lo, hi = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
-    return np.where((lo <= 0) & (hi >= 0), 0.0, 0.5 * (lo + hi))
-
-
-def _url_host(host: str) -> str:
+def url_host(host: str) -> str:
     """A host for a URL: wildcard binds become loopback; IPv6 literals get brackets."""
     if host in ("", "0.0.0.0"):
         return "127.0.0.1"
@@ -544,67 +381,3 @@ def _url_host(host: str) -> str:
     except ValueError:
         pass
     return host
-
-
-# --- start ---------------------------------------------------------------------------------
-def _can_bind(host: str) -> OSError | None:
-    """None when `host` is an address of this machine (checked on an ephemeral port)."""
-    try:
-        infos = socket.getaddrinfo(host or None, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
-        family, kind, proto, _, addr = infos[0]
-        with socket.socket(family, kind, proto) as sock:
-            sock.bind(addr)
-    except OSError as exc:
-        return exc
-    return None
-
-
-def _start_viser(host: str, port: int, timeout: float, guard: ViewerGuard) -> viser.ViserServer:
-    """`viser.ViserServer(host, port)` behind `guard`, in a helper thread: viser's start waits
-    forever when its port search fails without an OSError, so give up after `timeout` seconds."""
-    box: dict[str, Any] = {}
-
-    def start() -> None:
-        try:
-            box["server"] = start_guarded_viser(guard, host=host, port=port, label="robocal 3D view",
-                                                lock_timeout=timeout)
-        except BaseException as exc:  # noqa: BLE001 — reported to the caller
-            box["error"] = exc
-
-    thread = threading.Thread(target=start, name="robocal-viewer-start", daemon=True)
-    thread.start()
-    thread.join(timeout)
-    if "error" in box:
-        raise box["error"]
-    if "server" not in box:
-        raise TimeoutError(f"viser did not start on {host}:{port} within {timeout:.0f} s")
-    return box["server"]
-
-
-def start_viewer(*, settings: Settings, factory: sessionmaker[Session], start_timeout: float = START_TIMEOUT_S,
-                 guard: ViewerGuard | None = None) -> ViewerHandle | None:
-    """Start the 3D viewer on `settings.host` / `settings.viewer_port` (next free port if
-    taken), behind `guard` (default `ViewerGuard.from_settings(settings)`). Returns None,
-    logged, when it cannot start: the app runs without it."""
-    guard = guard or ViewerGuard.from_settings(settings)
-    host, port = settings.host, settings.viewer_port
-    problem = _can_bind(host)
-    if problem is not None:
-        log.error("3D viewer not started: cannot bind %s (%s); the app runs without it", host, problem)
-        return None
-    try:
-        server = _start_viser(host, port, start_timeout, guard)
-    except Exception as exc:  # noqa: BLE001
-        log.error("3D viewer not started on %s:%s (%s); the app runs without it", host, port, exc)
-        return None
-    try:
-        handle = ViewerHandle(server, factory=factory, settings=settings, token_required=guard.token is not None)
-    except Exception:
-        log.exception("3D viewer not started: building its GUI failed; the app runs without it")
-        server.stop()
-        return None
-    if port and handle.port != port:
-        log.warning("3D viewer: port %d is taken, viser took %d instead", port, handle.port)
-    log.info("3D viewer at http://%s:%d/%s", _url_host(host), handle.port,
-             " (asks for the API token: ?token=…)" if handle.token_required else "")
-    return handle

@@ -39,11 +39,13 @@ from backend.main import create_app
 from backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
 from backend.services.robots import load_robot_model
 from backend.viewer import guard as viewer_guard
+from backend.viewer import gui as viewer_gui
 from backend.viewer import server as viewer_server
 from backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
 from backend.viewer.scene import (CALIBRATED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, residual_segments,
                                   scene_frames, to_scene_m, wxyz_from_matrix)
-from backend.viewer.server import ViewerHandle, start_viewer
+from backend.viewer.server import ViewerHandle
+from backend.viewer.start import start_viewer
 from backend.viewer.text import Markdown, to_markdown, to_plain
 from backend.worker import queue
 from backend.worker.tasks import JobContext
@@ -463,7 +465,7 @@ def test_markdown_escaping_shows_text_and_never_markup() -> None:
     assert _MARKDOWN.render(md).startswith("<p><strong>Run #7</strong>")
     assert assert_inert(md) == f"Run #7 · {IFRAME} · 0.123 mm\n"
     assert assert_inert(Markdown("{}").format(Markdown("*ours*"))) == "ours\n"
-    assert assert_inert(viewer_server.LEGEND).startswith("■ nominal model")   # its colour spans are ours
+    assert assert_inert(viewer_gui.LEGEND).startswith("■ nominal model")   # its colour spans are ours
 
 
 def test_viewer_shows_hostile_names_as_text(viewer_client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
