@@ -17,7 +17,7 @@ from pydantic import ValidationError
 from starlette.datastructures import FormData, UploadFile
 from starlette.formparsers import MultiPartException, MultiPartParser
 
-from robocal.io.measurements import parse_json
+from robocal.io.bounded_json import parse_json
 
 from ..errors import BadInput, TooLarge
 from ..schemas.campaigns import CsvUploadOptions

@@ -23,7 +23,10 @@ from scipy.spatial.transform import Rotation
 from robocal.geometry import make_transform
 from robocal.io.csvtable import CsvTable, Source, read_csv_table, read_header_fields
 from robocal.io.measurements import (
-    DEFAULT_LAYOUT, default_columns, euler_to_matrix, read_measurements_csv,
+    DEFAULT_LAYOUT,
+    default_columns,
+    euler_to_matrix,
+    read_measurements_csv,
 )
 from robocal.measure.sets import MeasurementSet
 from robocal.units import angle_scale, length_scale

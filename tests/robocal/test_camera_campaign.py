@@ -9,8 +9,19 @@ import numpy as np
 import pytest
 
 from robocal.geometry import invert_transform
-from robocal.measure.camera import (CameraIntrinsics, Chessboard, DetectionStatus, Renderer, import_campaign,
-                                    look_at, measure_image, read_image, read_joint_table, safe_extract, write_campaign)
+from robocal.measure.camera import (
+    CameraIntrinsics,
+    Chessboard,
+    DetectionStatus,
+    Renderer,
+    import_campaign,
+    look_at,
+    measure_image,
+    read_image,
+    read_joint_table,
+    safe_extract,
+    write_campaign,
+)
 
 CAM = CameraIntrinsics(fx=700.0, fy=700.0, cx=321.0, cy=238.0, width=640, height=480, dist=(-0.2, 0.08, 0, 0, 0))
 BOARD = Chessboard(cols=9, rows=6, square=30.0)

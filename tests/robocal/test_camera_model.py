@@ -8,8 +8,16 @@ import numpy as np
 import pytest
 
 from robocal.geometry import invert_transform
-from robocal.measure.camera import (CameraIntrinsics, Chessboard, CircleGrid, Renderer, calibrate_intrinsics,
-                                    look_at, project_board, reprojection_rms)
+from robocal.measure.camera import (
+    CameraIntrinsics,
+    Chessboard,
+    CircleGrid,
+    Renderer,
+    calibrate_intrinsics,
+    look_at,
+    project_board,
+    reprojection_rms,
+)
 from robocal.measure.camera.board import BLACK, WHITE, DetectionStatus
 from robocal.measure.camera.render import BACKGROUND
 

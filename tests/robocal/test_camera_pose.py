@@ -13,9 +13,22 @@ from robocal.identify import identify
 from robocal.ik import inverse_kinematics
 from robocal.kinematics import forward_kinematics
 from robocal.library import load_robot
-from robocal.measure.camera import (CameraIntrinsics, Chessboard, PoseError, Renderer, StereoRig, board_pose_errors,
-                                    calibrate_stereo, camera_measurements, estimate_board_pose, hand_eye, look_at,
-                                    pose_measurements, project_board, with_hand_eye)
+from robocal.measure.camera import (
+    CameraIntrinsics,
+    Chessboard,
+    PoseError,
+    Renderer,
+    StereoRig,
+    board_pose_errors,
+    calibrate_stereo,
+    camera_measurements,
+    estimate_board_pose,
+    hand_eye,
+    look_at,
+    pose_measurements,
+    project_board,
+    with_hand_eye,
+)
 from robocal.measure.virtual import measure_exact, perturb
 from robocal.metrics import error_stats
 from robocal.plan import joint_conditioning

@@ -8,11 +8,18 @@ import io
 import numpy as np
 import pytest
 
-from robocal.compensate import (controller_joints, controller_table, controller_table_csv,
-                                correct_targets, d10, t10, t10_from_model)
+from robocal.compensate import (
+    controller_joints,
+    controller_table,
+    controller_table_csv,
+    correct_targets,
+    d10,
+    t10,
+    t10_from_model,
+)
 from robocal.identify import identify
 from robocal.kinematics import forward_kinematics
-from robocal.measure.virtual import Instrument, measure, measure_exact, perturb
+from robocal.measure.virtual import Instrument, measure, perturb
 from robocal.plan import sample_regular_joints
 
 

@@ -8,7 +8,12 @@ from scipy.spatial.transform import Rotation
 
 from robocal.geometry import kabsch, transform_points
 from robocal.io.datasets import (
-    BUNDLED, IPA_COLUMNS, bundled_dataset_path, detect_format, load_dataset, read_ipa_6d,
+    BUNDLED,
+    IPA_COLUMNS,
+    bundled_dataset_path,
+    detect_format,
+    load_dataset,
+    read_ipa_6d,
     read_tracker_grid,
 )
 

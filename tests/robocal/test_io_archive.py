@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from robocal.io.archive import ZipLimits, extract_zip, image_format, read_image_header
+from robocal.io.archive import ZipLimits, extract_zip
+from robocal.io.image_header import image_format, read_image_header
 
 W, H = 37, 23                     # odd and unequal, so width/height cannot be swapped unnoticed
 GREY = (np.arange(W * H, dtype=np.uint8) * 7).reshape(H, W)

@@ -11,10 +11,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from robocal.io.bounded_json import MAX_JSON_DEPTH, MAX_JSON_INT_DIGITS, parse_json
 from robocal.io.csvtable import MAX_CELL_CHARS, MAX_LINE_CHARS, read_csv_rows, read_header_fields
 from robocal.io.measurements import (
-    MAX_JSON_DEPTH, MAX_JSON_INT_DIGITS, ColumnMap, default_columns, measurements_from_json, measurements_to_json,
-    parse_json, read_csv_table, read_measurements_csv, write_measurements_csv,
+    ColumnMap,
+    default_columns,
+    measurements_from_json,
+    measurements_to_json,
+    read_csv_table,
+    read_measurements_csv,
+    write_measurements_csv,
 )
 from robocal.measure.sets import MeasurementSet
 
@@ -428,11 +434,11 @@ def test_parse_json_depth_ignores_brackets_in_strings():
 
 
 def test_parse_json_depth_carries_across_chunks():
-    from robocal.io.measurements import _first_too_deep
+    from robocal.io.bounded_json import first_too_deep
 
     raw = b'["ab\\"c[[[", ' + b"[" * 40 + b'"x[[[[' + b"]" * 40 + b'"]'
     for chunk in (1, 2, 3, 7, 64):
-        assert _first_too_deep(raw, 41, chunk=chunk) is None and _first_too_deep(raw, 40, chunk=chunk) == 52
+        assert first_too_deep(raw, 41, chunk=chunk) is None and first_too_deep(raw, 40, chunk=chunk) == 52
 
 
 def test_parse_json_integer_limit():
