@@ -19,7 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from frontend import STATIC_DIR
+from robocal_workbench.frontend import STATIC_DIR
 
 from .api.openapi import truthful_openapi
 from .api.routes import camera, campaigns, exports, health, jobs, pages, previews, robots, runs, viewer

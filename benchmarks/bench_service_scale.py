@@ -119,8 +119,8 @@ def durability(tmp: Path, sync_rows: int, repeats: int) -> dict:
     """Upload times with synchronous FULL (the service's) vs NORMAL, in-process, alternating."""
     from fastapi.testclient import TestClient
 
-    from backend.core.config import Settings
-    from backend.main import create_app
+    from robocal_workbench.backend.core.config import Settings
+    from robocal_workbench.backend.main import create_app
 
     big, small = tmp / f"sync_{sync_rows}.csv", tmp / "sync_10.csv"
     write_tracker_csv(big, sync_rows, seed=1)

@@ -8,13 +8,13 @@ import os
 from alembic import context
 from sqlalchemy import engine_from_config, pool
 
-from backend import models  # noqa: F401  (registers the tables on Base.metadata)
-from backend.core.db import Base
+from robocal_workbench.backend import models  # noqa: F401  (registers the tables on Base.metadata)
+from robocal_workbench.backend.core.db import Base
 
 config = context.config
 url = config.get_main_option("sqlalchemy.url") or os.environ.get("ROBOCAL_DATABASE_URL")
 if not url:  # by hand: the workbench's own default database
-    from backend.core.config import Settings
+    from robocal_workbench.backend.core.config import Settings
 
     url = Settings().resolved_database_url()
 target_metadata = Base.metadata

@@ -52,9 +52,9 @@ class JobContext:
 
 # kind -> "module:function"; imported in the worker process only when a job of that kind runs
 TASKS: dict[str, str] = {
-    "identify": "backend.services.runs:execute_run",
-    "simulate": "backend.services.simulate:execute_simulation",
-    "camera_import": "backend.services.camera_import:execute_import",
+    "identify": "robocal_workbench.backend.services.runs:execute_run",
+    "simulate": "robocal_workbench.backend.services.simulate:execute_simulation",
+    "camera_import": "robocal_workbench.backend.services.camera_import:execute_import",
 }
 
 

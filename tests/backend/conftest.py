@@ -10,9 +10,9 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
-from backend.core.config import Settings
-from backend.main import create_app
-from backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
+from robocal_workbench.backend.core.config import Settings
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 
 TABLES = (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow)
 

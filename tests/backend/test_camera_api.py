@@ -18,13 +18,13 @@ import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
-from backend.errors import Conflict
-from backend.main import create_app
-from backend.models import JobStatus
-from backend.services.camera_import import execute_import
-from backend.services.campaigns import load_measurements
-from backend.worker import queue
-from backend.worker.tasks import JobContext
+from robocal_workbench.backend.errors import Conflict
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import JobStatus
+from robocal_workbench.backend.services.camera_import import execute_import
+from robocal_workbench.backend.services.campaigns import load_measurements
+from robocal_workbench.backend.worker import queue
+from robocal_workbench.backend.worker.tasks import JobContext
 from robocal.experiments import camera as experiment
 from robocal.geometry import invert_transform, make_transform
 from robocal.kinematics import forward_kinematics

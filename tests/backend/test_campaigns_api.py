@@ -15,9 +15,9 @@ from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 from sqlalchemy import func, select
 
-from backend.main import create_app
-from backend.models import CampaignRow, JobRow, MeasurementRow
-from backend.services.campaigns import load_measurements
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, JobRow, MeasurementRow
+from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal.io.datasets import bundled_dataset_path, load_dataset
 from robocal.io.measurements import measurements_to_json, write_measurements_csv
 from robocal.io.robot_file import robot_to_dict
@@ -320,7 +320,7 @@ def test_unknown_and_closed_campaigns(client):
 
 
 def test_a_campaign_closed_while_the_file_is_parsed_stays_untouched(client, monkeypatch):
-    import backend.services.uploads as service
+    import robocal_workbench.backend.services.uploads as service
 
     cid = new_campaign(client)
     real_check = service.check_campaign
@@ -417,7 +417,7 @@ def test_iso9283_accuracy_needs_the_registered_frames(client):
     """Five points cannot register the tracker reliably: fitting the base to them absorbs
     part of the arm's error (how much depends on the geometry). With the frames of a run on
     a proper campaign, AP is exactly the error the nominal model makes at those points."""
-    from backend.models import JobStatus, RunRow
+    from robocal_workbench.backend.models import JobStatus, RunRow
 
     cid = new_campaign(client)
     rng = np.random.default_rng(12)
@@ -495,9 +495,9 @@ def test_simulate_fills_and_closes_the_campaigns(worker_client):
 
 
 def test_simulation_job_body_is_idempotent(client):
-    from backend.services.simulate import execute_simulation
-    from backend.worker import queue
-    from backend.worker.tasks import JobContext
+    from robocal_workbench.backend.services.simulate import execute_simulation
+    from robocal_workbench.backend.worker import queue
+    from robocal_workbench.backend.worker.tasks import JobContext
 
     rid = client.post("/api/robots", json={"builtin": "ur5"}).json()["id"]
     started = client.post("/api/campaigns/simulate", json={

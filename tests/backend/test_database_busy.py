@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.core import db
-from backend.main import create_app
+from robocal_workbench.backend.core import db
+from robocal_workbench.backend.main import create_app
 from tests.backend.conftest import make_settings
 
 

@@ -210,11 +210,14 @@ def test_dockerfile_install_and_start_steps_in_a_clean_venv(tmp_path: Path) -> N
 
     # installed, not linked to the source: the copy can go, the package files must be inside the venv
     shutil.rmtree(context)
-    where = subprocess.run([str(py), "-c", "import backend.core.db as d, robocal; print(d.MIGRATIONS_DIR); "
-                            "print(robocal.__file__)"], cwd=tmp_path, env=_clean_env(),
-                           capture_output=True, text=True, timeout=60)
-    migrations_dir, robocal_file = where.stdout.split()
+    where = subprocess.run([str(py), "-c", "import importlib.util as u, robocal_workbench.backend.core.db as d, robocal; "
+                            "print(d.MIGRATIONS_DIR); print(robocal.__file__); "
+                            "print(sum(u.find_spec(n) is not None for n in ('backend', 'frontend', 'migrations')))"],
+                           cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, timeout=60)
+    assert where.returncode == 0, where.stderr
+    migrations_dir, robocal_file, top_level = where.stdout.split()
     assert str(env_dir) in robocal_file and (Path(migrations_dir) / "env.py").exists()
+    assert top_level == "0"   # the workbench is under robocal_workbench, nothing of it at the top level
 
     data = tmp_path / "data"
     port = _free_port()

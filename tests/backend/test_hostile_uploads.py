@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.main import create_app
-from backend.models import CampaignRow, JobRow, JobStatus, RunRow
-from backend.services.campaigns import load_measurements
-from backend.services.robots import load_robot_model
-from backend.worker import queue
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, JobRow, JobStatus, RunRow
+from robocal_workbench.backend.services.campaigns import load_measurements
+from robocal_workbench.backend.services.robots import load_robot_model
+from robocal_workbench.backend.worker import queue
 from robocal.measure.camera import CameraIntrinsics
 from robocal.measure.virtual import measure_exact, sample_joints
 from robocal.report import run_result

@@ -30,10 +30,10 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.main import create_app
-from backend.models import JobRow, JobStatus, RunRow
-from backend.worker import queue
-from backend.worker.tasks import JobContext, resolve
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import JobRow, JobStatus, RunRow
+from robocal_workbench.backend.worker import queue
+from robocal_workbench.backend.worker.tasks import JobContext, resolve
 
 from .conftest import make_settings
 

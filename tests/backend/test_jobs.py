@@ -13,11 +13,11 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.core.db import make_engine, make_session_factory, migrate, utcnow
-from backend.errors import Conflict
-from backend.models import CampaignRow, JobRow, JobStatus, MeasurementRow, RunRow
-from backend.worker import queue
-from backend.worker.tasks import JobContext
+from robocal_workbench.backend.core.db import make_engine, make_session_factory, migrate, utcnow
+from robocal_workbench.backend.errors import Conflict
+from robocal_workbench.backend.models import CampaignRow, JobRow, JobStatus, MeasurementRow, RunRow
+from robocal_workbench.backend.worker import queue
+from robocal_workbench.backend.worker.tasks import JobContext
 
 
 @pytest.fixture
@@ -222,8 +222,8 @@ def test_recover_fails_a_job_after_max_attempts(factory: sessionmaker[Session]) 
 def test_an_old_attempts_late_result_write_is_refused(client: TestClient) -> None:
     """identify and simulate: the attempt that was recovered (SIGSTOP, a partition) wakes up
     after the re-run stored its result; its write raises Conflict and stores nothing."""
-    from backend.services.runs import execute_run
-    from backend.services.simulate import execute_simulation
+    from robocal_workbench.backend.services.runs import execute_run
+    from robocal_workbench.backend.services.simulate import execute_simulation
 
     factory = client.app.state.session_factory
 

@@ -183,7 +183,7 @@ def test_form_and_state_refusals(client):
 def test_the_preview_is_a_write_behind_the_token(tmp_path):
     from fastapi.testclient import TestClient
 
-    from backend.main import create_app
+    from robocal_workbench.backend.main import create_app
 
     with TestClient(create_app(make_settings(tmp_path, api_token="s3cret"))) as c:
         rid = c.post("/api/robots", json={"builtin": "ur5"}, headers=GOOD).json()["id"]

@@ -18,8 +18,8 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import inspect, text
 from sqlalchemy.exc import IntegrityError
 
-from backend import models  # noqa: F401  (registers the tables)
-from backend.core.db import MIGRATIONS_DIR, Base, make_engine, migrate
+from robocal_workbench.backend import models  # noqa: F401  (registers the tables)
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, Base, make_engine, migrate
 
 TABLES = {"robots", "campaigns", "measurements", "jobs", "runs"}
 

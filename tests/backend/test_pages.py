@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.api.routes.pages import PLOTLY_ROUTE
-from backend.main import create_app
-from frontend import STATIC_DIR, TEMPLATES_DIR
+from robocal_workbench.backend.api.routes.pages import PLOTLY_ROUTE
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.frontend import STATIC_DIR, TEMPLATES_DIR
 
 # page URL -> (page script, uses Plotly, ids the page must contain)
 PAGES = {

@@ -17,10 +17,10 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.api.security import same_origin, split_host
-from backend.core.config import Settings
-from backend.main import create_app
-from backend.schemas.common import MAX_ID, ErrorBody
+from robocal_workbench.backend.api.security import same_origin, split_host
+from robocal_workbench.backend.core.config import Settings
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.schemas.common import MAX_ID, ErrorBody
 from tests.backend.conftest import make_settings, row_counts
 from tests.backend.test_campaigns_api import csv_text, ur5_poses
 

@@ -17,11 +17,11 @@ from alembic.config import Config
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
-from backend.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, utcnow
-from backend.main import create_app
-from backend.models import CampaignRow, CampaignStatus, JobRow, JobStatus, RobotRow, RunRow
-from backend.models import Instrument as InstrumentKind
-from backend.schemas.runs import ResultSummary
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, utcnow
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, CampaignStatus, JobRow, JobStatus, RobotRow, RunRow
+from robocal_workbench.backend.models import Instrument as InstrumentKind
+from robocal_workbench.backend.schemas.runs import ResultSummary
 from robocal.compensate import controller_table
 from robocal.geometry import wrap_angle
 from robocal.io.robot_file import robot_from_dict, robot_to_dict
@@ -167,7 +167,7 @@ def test_results_of_the_previous_format_are_rewritten(tmp_path: Path) -> None:
     # the service serves them, in the RunResult schema, and exports from the stored robot file
     with TestClient(create_app(settings)) as client:
         with client.app.state.session_factory() as s:   # and robocal still reads rad
-            from backend.services.campaigns import internal_noise
+            from robocal_workbench.backend.services.campaigns import internal_noise
             row = s.get(CampaignRow, camera_id)
             assert internal_noise(row.meta["pose_noise"])["rotation_sigma_rad"] == pytest.approx(2e-4, rel=1e-15)
         for scheme in ("full", "d10"):

@@ -9,8 +9,8 @@ import pytest
 from numpy.testing import assert_allclose
 from sqlalchemy import func, select
 
-from backend.models import CampaignRow, RobotRow
-from backend.services.robots import load_robot_model, lock_robot
+from robocal_workbench.backend.models import CampaignRow, RobotRow
+from robocal_workbench.backend.services.robots import load_robot_model, lock_robot
 from robocal.io.robot_file import robot_to_dict
 from robocal.library import builtin_robot_names, load_robot
 

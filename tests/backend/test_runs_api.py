@@ -24,13 +24,13 @@ from robocal.plan import sample_regular_joints
 from robocal.report import RunResult, prediction_errors, run_result
 from robocal.schemes import run_scheme
 
-from backend.core.db import utcnow
-from backend.main import create_app
-from backend.models import (CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobRow, JobStatus,
+from robocal_workbench.backend.core.db import utcnow
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import (CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobRow, JobStatus,
                             MeasurementRow, RobotRow, RunRow)
-from backend.services.campaigns import load_measurements
-from backend.worker import queue
-from backend.worker.tasks import JobContext
+from robocal_workbench.backend.services.campaigns import load_measurements
+from robocal_workbench.backend.worker import queue
+from robocal_workbench.backend.worker.tasks import JobContext
 
 from .conftest import make_settings, wait_for_job
 
@@ -92,7 +92,7 @@ def counts(factory) -> dict[str, int]:
 
 def run_in_process(factory, job_id: int) -> None:
     """Claim and execute one job here (no worker), as the pool would."""
-    from backend.services.runs import execute_run
+    from robocal_workbench.backend.services.runs import execute_run
 
     claimed = queue.claim(factory, "test")
     assert claimed is not None and claimed.id == job_id
@@ -320,8 +320,8 @@ def test_refused_requests_change_nothing(client: TestClient) -> None:
 def test_execute_run_is_idempotent(client: TestClient) -> None:
     """A job re-run after a lost worker overwrites the same row; an execution whose job is
     not running (finished, or someone else's) stores nothing."""
-    from backend.errors import Conflict
-    from backend.services.runs import execute_run
+    from robocal_workbench.backend.errors import Conflict
+    from robocal_workbench.backend.services.runs import execute_run
 
     factory = client.app.state.session_factory
     nominal = nominal_robot()

@@ -25,10 +25,10 @@ from alembic.config import Config
 from fastapi.testclient import TestClient
 from sqlalchemy import event, insert, select, text
 
-from backend.core.db import MIGRATIONS_DIR, make_engine
-from backend.main import create_app
-from backend.models import CampaignRow, MeasurementRow, RunRow
-from backend.schemas.runs import ResultSummary
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, MeasurementRow, RunRow
+from robocal_workbench.backend.schemas.runs import ResultSummary
 from robocal.io.measurements import measurements_to_json, write_measurements_csv
 from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet

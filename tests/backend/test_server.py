@@ -202,7 +202,7 @@ def _listening_addresses(port: int) -> list[str]:
 # --- the tests ------------------------------------------------------------------------------
 
 def test_flags_override_the_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    from backend.cli import settings_from_args
+    from robocal_workbench.backend.cli import settings_from_args
 
     for k in list(os.environ):
         if k.startswith("ROBOCAL_"):

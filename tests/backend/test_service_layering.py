@@ -27,10 +27,11 @@ def service_imports() -> dict[str, set[str]]:
                 module = node.module or ""
                 if node.level == 1:
                     deps |= {module.split(".")[0]} & names if module else {a.name for a in node.names} & names
-                elif module.startswith("backend.services."):
-                    deps.add(module.split(".")[2])
+                elif module.startswith("robocal_workbench.backend.services."):
+                    deps.add(module.split(".")[3])
             elif isinstance(node, ast.Import):
-                deps |= {a.name.split(".")[2] for a in node.names if a.name.startswith("backend.services.")}
+                deps |= {a.name.split(".")[3] for a in node.names
+                         if a.name.startswith("robocal_workbench.backend.services.")}
         graph[path.stem] = deps - {path.stem}
     return graph
 

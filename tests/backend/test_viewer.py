@@ -34,21 +34,21 @@ from robocal.kinematics import link_frames, tcp_position
 from robocal.measure.virtual import Instrument, measure, simulate_campaign
 from robocal.plan import sample_regular_joints
 
-from backend.core.db import utcnow
-from backend.main import create_app
-from backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
-from backend.services.robots import load_robot_model
-from backend.viewer import guard as viewer_guard
-from backend.viewer import gui as viewer_gui
-from backend.viewer import server as viewer_server
-from backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
-from backend.viewer.scene import (CALIBRATED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, residual_segments,
+from robocal_workbench.backend.core.db import utcnow
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
+from robocal_workbench.backend.services.robots import load_robot_model
+from robocal_workbench.backend.viewer import guard as viewer_guard
+from robocal_workbench.backend.viewer import gui as viewer_gui
+from robocal_workbench.backend.viewer import server as viewer_server
+from robocal_workbench.backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
+from robocal_workbench.backend.viewer.scene import (CALIBRATED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, residual_segments,
                                   scene_frames, to_scene_m, wxyz_from_matrix)
-from backend.viewer.server import ViewerHandle
-from backend.viewer.start import start_viewer
-from backend.viewer.text import Markdown, to_markdown, to_plain
-from backend.worker import queue
-from backend.worker.tasks import JobContext
+from robocal_workbench.backend.viewer.server import ViewerHandle
+from robocal_workbench.backend.viewer.start import start_viewer
+from robocal_workbench.backend.viewer.text import Markdown, to_markdown, to_plain
+from robocal_workbench.backend.worker import queue
+from robocal_workbench.backend.worker.tasks import JobContext
 
 from .conftest import make_settings
 
@@ -191,7 +191,7 @@ def _add_campaign(factory, robot_id: int, data, name: str) -> int:
 
 def _execute_queued(factory) -> None:
     """Claim and run every queued job here, as a worker would."""
-    from backend.services.runs import execute_run
+    from robocal_workbench.backend.services.runs import execute_run
 
     while (job := queue.claim(factory, "test")) is not None:
         execute_run(JobContext(job_id=job.id, kind=job.kind, payload=dict(job.payload), session_factory=factory,
@@ -630,7 +630,7 @@ def test_api_viewer_selection_needs_the_token(tmp_path: Path) -> None:
 
 
 def test_serve_warns_that_the_viewer_port_is_exposed(tmp_path: Path) -> None:
-    from backend.cli import exposure_warnings
+    from robocal_workbench.backend.cli import exposure_warnings
 
     assert exposure_warnings(make_settings(tmp_path, host="127.0.0.1", viewer=True)) == []
     open_ = " ".join(exposure_warnings(make_settings(tmp_path, host="0.0.0.0", port=8000, viewer=True,

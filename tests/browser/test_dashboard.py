@@ -243,7 +243,7 @@ def canvas_pixels(frame) -> np.ndarray:  # noqa: ANN001
 
 
 def pixel_stats(rgb: np.ndarray) -> dict[str, float]:
-    from backend.viewer.scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR
+    from robocal_workbench.backend.viewer.scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR
 
     flat = rgb.reshape(-1, 3).astype(int)
     near = lambda c: int((np.abs(flat - np.array(c)).max(axis=1) <= 40).sum())  # noqa: E731

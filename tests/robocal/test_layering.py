@@ -8,7 +8,8 @@ import sys
 import textwrap
 
 SERVICE_PACKAGES = ("fastapi", "starlette", "sqlalchemy", "alembic", "uvicorn", "pydantic", "pydantic_settings",
-                    "jinja2", "viser", "plotly", "multipart", "httpx", "backend", "frontend", "migrations")
+                    "jinja2", "viser", "plotly", "multipart", "httpx", "backend", "frontend", "migrations",
+                    "robocal_workbench")
 
 PROGRAM = textwrap.dedent("""
     import importlib, importlib.abc, pkgutil, sys

@@ -18,7 +18,7 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.templating import Jinja2Templates
 
-from frontend import TEMPLATES_DIR
+from robocal_workbench.frontend import TEMPLATES_DIR
 from robocal.schemes import SCHEMES
 
 from ..params import CampaignIdPath, RobotIdPath, RunIdPath
