@@ -22,7 +22,7 @@ test: $(BIN)/.installed
 test-fast: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -m "not slow"
 
-# ruff on everything; mypy strict on the library, and checked on the service
+# ruff on everything; mypy strict on the library and on the service
 lint: $(BIN)/.installed
 	$(BIN)/ruff check .
 	$(BIN)/mypy robocal

@@ -39,7 +39,7 @@ def _missing_extra(exc: ImportError) -> bool:
     return isinstance(exc, ModuleNotFoundError) and (exc.name or "").split(".")[0] in _SERVICE_MODULES
 
 
-def register_serve(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register_serve(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add `robocal serve` to the `robocal` command line."""
     p = subparsers.add_parser(
         "serve", help="start the workbench (REST API + worker pool) on http://127.0.0.1:8000",
@@ -57,7 +57,7 @@ def register_serve(subparsers: "argparse._SubParsersAction[argparse.ArgumentPars
     p.set_defaults(func=serve)
 
 
-def register_worker(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register_worker(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add `robocal worker` to the `robocal` command line."""
     p = subparsers.add_parser(
         "worker", help="run solver processes only, on the database of a `robocal serve --workers 0`",

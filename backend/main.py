@@ -9,17 +9,18 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
-from typing import AsyncIterator
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from robocal_workbench.frontend import STATIC_DIR
+from robocal_workbench.frontend import STATIC_DIR  # type: ignore[import-not-found]  # editable install: mypy cannot follow its import hook
 
 from .api.openapi import truthful_openapi
 from .api.routes import camera, campaigns, exports, health, jobs, pages, previews, robots, runs, viewer
@@ -30,13 +31,15 @@ from .core.db import make_engine, make_session_factory, migrate
 from .errors import BadInput, Conflict, NotFound, TooLarge
 from .worker.pool import WorkerPool
 
-
 log = logging.getLogger("robocal.api")
 
 ERROR_STATUS: dict[type[Exception], int] = {NotFound: 404, Conflict: 409, TooLarge: 413, BadInput: 422}
 
+ExceptionHandler = Callable[[Request, Exception], Awaitable[Response]]
+"""What Starlette calls with a request and the exception a route raised."""
 
-def _error_handler(code: int):
+
+def _error_handler(code: int) -> ExceptionHandler:
     async def handle(_: Request, exc: Exception) -> JSONResponse:
         return JSONResponse(status_code=code, content={"detail": str(exc)})
 
@@ -52,8 +55,9 @@ async def _database_unavailable(_: Request, exc: Exception) -> JSONResponse:
                         content={"detail": f"the database is {reason}: nothing of this request was stored; retry"})
 
 
-async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
+async def _validation_error(_: Request, exc: Exception) -> JSONResponse:
     """Schema errors as one readable sentence per field, like every other 422 here."""
+    assert isinstance(exc, RequestValidationError), "registered for RequestValidationError only"
     parts = []
     for err in exc.errors():
         where = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
@@ -63,12 +67,13 @@ async def _validation_error(_: Request, exc: RequestValidationError) -> JSONResp
     return JSONResponse(status_code=422, content={"detail": "; ".join(parts), "errors": jsonable(exc.errors())})
 
 
-def jsonable(obj):  # noqa: ANN001, ANN201 — pydantic error contexts may hold exceptions
+def jsonable(obj: Any) -> Any:
+    """`obj` as JSON values; pydantic error contexts may hold exceptions, which become their text."""
     from fastapi.encoders import jsonable_encoder
 
     try:
         return jsonable_encoder(obj)
-    except Exception:  # noqa: BLE001
+    except Exception:  # noqa: BLE001 — whatever the encoder cannot take is shown as its str()
         return str(obj)
 
 
@@ -123,5 +128,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.add_exception_handler(StarletteHTTPException, method_not_allowed(routers))
     app.add_middleware(RequestGuard, settings=settings)
-    app.openapi = truthful_openapi(app, routers)  # type: ignore[method-assign]
+    app.openapi = truthful_openapi(app, routers)  # type: ignore[method-assign]  # FastAPI's documented way to replace the document
     return app

@@ -19,7 +19,7 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 from .core.db import Base, utcnow
 
 
-class JobStatus(str, enum.Enum):
+class JobStatus(str, enum.Enum):  # noqa: UP042 — StrEnum would change str() and f-strings
     QUEUED = "queued"
     RUNNING = "running"
     SUCCEEDED = "succeeded"
@@ -27,13 +27,13 @@ class JobStatus(str, enum.Enum):
     CANCELLED = "cancelled"
 
 
-class Instrument(str, enum.Enum):
+class Instrument(str, enum.Enum):  # noqa: UP042 — StrEnum would change str() and f-strings
     LASER_TRACKER = "laser_tracker"
     CAMERA = "camera"
     SIMULATED = "simulated"
 
 
-class CampaignStatus(str, enum.Enum):
+class CampaignStatus(str, enum.Enum):  # noqa: UP042 — StrEnum would change str() and f-strings
     OPEN = "open"
     CLOSED = "closed"
 
@@ -66,7 +66,8 @@ class CampaignRow(Base):
     robot_id: Mapped[int] = mapped_column(ForeignKey("robots.id"), index=True)
     instrument: Mapped[Instrument] = mapped_column(_enum(Instrument, "instrument"))
     frame_notes: Mapped[str] = mapped_column(Text, default="")
-    status: Mapped[CampaignStatus] = mapped_column(_enum(CampaignStatus, "campaign_status"), default=CampaignStatus.OPEN)
+    status: Mapped[CampaignStatus] = mapped_column(_enum(CampaignStatus, "campaign_status"),
+                                                   default=CampaignStatus.OPEN)
     n_poses: Mapped[int] = mapped_column(Integer, default=0)
     has_orientation: Mapped[bool] = mapped_column(Boolean, default=False)
     units: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)

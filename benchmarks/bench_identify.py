@@ -24,20 +24,20 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
+import argparse
+import json
+import time
 
-import numpy as np  # noqa: E402
-from scipy.optimize import least_squares  # noqa: E402
+import numpy as np
+from scipy.optimize import least_squares
 
-from robocal.identify import _solve, identify  # noqa: E402
-from robocal.registration import register_base  # noqa: E402
-from robocal.residuals import Residuals  # noqa: E402
-from robocal.kinematics import forward_kinematics  # noqa: E402
-from robocal.library import load_robot  # noqa: E402
-from robocal.measure.virtual import Instrument, measure, perturb  # noqa: E402
-from robocal.plan import sample_regular_joints  # noqa: E402
+from robocal.identify import _solve, identify
+from robocal.kinematics import forward_kinematics
+from robocal.library import load_robot
+from robocal.measure.virtual import Instrument, measure, perturb
+from robocal.plan import sample_regular_joints
+from robocal.registration import register_base
+from robocal.residuals import Residuals
 
 TOL = 1e-10
 

@@ -20,6 +20,7 @@ Every request goes to 127.0.0.1; request counts are bounded, the server is stopp
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -73,11 +74,11 @@ class Server:
         self.url = f"http://{HOST}:{self.port}"
         env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOCAL_")}
         env.update(ROBOCAL_SEED_DEMO="false", ROBOCAL_UPLOAD_LIMIT_MB="256", OPENBLAS_NUM_THREADS="1")
-        self._log = open(log, "wb")
-        self.proc = subprocess.Popen(_robocal() + ["serve", "--host", HOST, "--port", str(self.port),
-                                                   "--data-dir", str(data_dir), "--workers", "1",
-                                                   "--log-level", "warning"],
-                                     env=env, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
+        with open(log, "wb") as out:   # the server writes to its own copy of the descriptor
+            self.proc = subprocess.Popen(_robocal() + ["serve", "--host", HOST, "--port", str(self.port),
+                                                       "--data-dir", str(data_dir), "--workers", "1",
+                                                       "--log-level", "warning"],
+                                         env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -93,16 +94,11 @@ class Server:
     def stop(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(30)
-            except subprocess.TimeoutExpired:
-                pass
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         self.proc.wait(30)
-        self._log.close()
 
 
 def _ok(r: httpx.Response, status: int) -> dict:

@@ -39,7 +39,7 @@ import numpy as np
 from sqlalchemy import event
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_service import Server, _campaign, _ok, _upload, _wait, write_tracker_csv  # noqa: E402
+from bench_service import Server, _campaign, _ok, _upload, _wait, write_tracker_csv
 
 PAGE = 100
 DEEP = 150_000
@@ -131,7 +131,7 @@ def durability(tmp: Path, sync_rows: int, repeats: int) -> dict:
         engine = client.app.state.engine
         mode = {"value": "FULL"}
 
-        def set_mode(dbapi_connection, _record) -> None:  # noqa: ANN001  (runs after the service's pragmas)
+        def set_mode(dbapi_connection, _record) -> None:
             cur = dbapi_connection.cursor()
             cur.execute(f"PRAGMA synchronous={mode['value']}")
             cur.close()
@@ -214,7 +214,8 @@ def _print_durability(out: dict) -> None:
           f"PRAGMA synchronous of the last connection: {d['last_mode_check']})")
     for key, label in (("big", f"{d['rows']} rows"), ("small", "10 rows")):
         full, normal = d["median_ms"]["FULL"][key], d["median_ms"]["NORMAL"][key]
-        print(f"    {label:<12} FULL {full:9.1f} ms  NORMAL {normal:9.1f} ms  FULL/NORMAL {d['full_over_normal'][key]:.2f}")
+        print(f"    {label:<12} FULL {full:9.1f} ms  NORMAL {normal:9.1f} ms  "
+              f"FULL/NORMAL {d['full_over_normal'][key]:.2f}")
 
 
 def main() -> None:

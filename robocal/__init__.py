@@ -28,9 +28,9 @@ from .schemes import SCHEME_NAMES, run_scheme
 __version__ = "0.1.0"
 
 __all__ = [
-    "Cancelled", "ColumnMap", "Convention", "ErrorStats", "IKResult", "Identifiability",
-    "IdentificationResult", "Instrument", "Joint", "JointType", "MeasurementSet", "Robot",
-    "RunResult", "SCHEME_NAMES", "analyze", "builtin_robot_names", "bundled_dataset_path",
+    "SCHEME_NAMES", "Cancelled", "ColumnMap", "Convention", "ErrorStats", "IKResult",
+    "Identifiability", "IdentificationResult", "Instrument", "Joint", "JointType", "MeasurementSet",
+    "Robot", "RunResult", "analyze", "builtin_robot_names", "bundled_dataset_path",
     "controller_table", "controller_table_csv", "correct_targets", "d10", "error_stats",
     "forward_kinematics", "histogram", "identification_jacobian", "identify", "inverse_kinematics",
     "iso9283", "joint_jacobian", "link_frames", "load_dataset", "load_robot", "measure",

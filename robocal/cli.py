@@ -30,6 +30,7 @@ from .schemes import SCHEME_NAMES
 
 if TYPE_CHECKING:
     from .report import RunResultDict
+    from .robot import Robot
 
 
 def _experiment(args: argparse.Namespace) -> dict[str, Any]:
@@ -95,11 +96,12 @@ def _print_camera(out: dict[str, Any]) -> None:
         print(f"validation ({name.replace('_', ' ')} measurements): mean {s['mean']:.4f} mm, max {s['max']:.4f} mm")
 
 
-def _load_data(path: str, args: argparse.Namespace, n_joints: int) -> MeasurementSet:
+def _load_data(path: str, args: argparse.Namespace, robot: Robot) -> MeasurementSet:
+    """The measurements of `path` for `robot` (a prismatic joint's column is a length)."""
     from .io.datasets import load_dataset, read_ipa_6d, read_tracker_grid
     from .io.measurements import read_measurements_csv
     if args.format in (None, "auto") and args.columns is None:
-        return load_dataset(path)
+        return load_dataset(path, joint_types=robot.joint_types)
     if args.format == "tracker-grid":
         return read_tracker_grid(path)
     if args.format == "ipa-6d":
@@ -109,7 +111,7 @@ def _load_data(path: str, args: argparse.Namespace, n_joints: int) -> Measuremen
     length, angle = (args.units or "mm,deg").split(",")
     columns = json.loads(args.columns) if args.columns else None
     return read_measurements_csv(path, columns=columns, length_unit=length.strip(),
-                                 angle_unit=angle.strip(), n_joints=n_joints)
+                                 angle_unit=angle.strip(), joint_types=robot.joint_types)
 
 
 def _identify(args: argparse.Namespace) -> RunResultDict:
@@ -119,11 +121,11 @@ def _identify(args: argparse.Namespace) -> RunResultDict:
     if args.tool:
         x, y, z = (float(v) for v in args.tool.split(","))
         robot = robot.with_frames(tool={"x": x, "y": y, "z": z})
-    data = _load_data(args.data, args, robot.n_joints)
+    data = _load_data(args.data, args, robot)
     if data.n_joints != robot.n_joints:
         raise ValueError(f"{robot.name} has {robot.n_joints} joints but {args.data} has {data.n_joints} joint columns")
     if args.validate:
-        ident, valid = data, _load_data(args.validate, args, robot.n_joints)
+        ident, valid = data, _load_data(args.validate, args, robot)
     elif args.split is not None:
         ident, valid = data.split(args.split, args.seed)
     else:

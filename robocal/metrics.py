@@ -44,8 +44,8 @@ from robocal.units import to_edge
 
 __all__ = [
     "HISTOGRAM_BINS", "AxisHistograms", "ErrorStats", "Histogram", "Iso9283Point", "Iso9283Result",
-    "common_histograms", "commanded_poses", "error_histograms", "error_stats", "histogram", "improvement",
-    "iso9283", "iso9283_at_joints", "orientation_stats", "position_errors",
+    "commanded_poses", "common_histograms", "error_histograms", "error_stats", "histogram",
+    "improvement", "iso9283", "iso9283_at_joints", "orientation_stats", "position_errors",
 ]
 
 

@@ -13,7 +13,6 @@ identification Jacobian; central differences are available for checking.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from . import chain as _chain

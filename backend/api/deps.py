@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import secrets
-from typing import Annotated, Iterator
+from collections.abc import Iterator
+from typing import Annotated
 
 from fastapi import Depends, Header, HTTPException, Request, status
 from sqlalchemy.orm import Session
@@ -12,7 +13,8 @@ from ..core.config import Settings
 
 
 def get_settings(request: Request) -> Settings:
-    return request.app.state.settings
+    settings: Settings = request.app.state.settings   # set by create_app
+    return settings
 
 
 def get_session(request: Request) -> Iterator[Session]:
@@ -36,7 +38,8 @@ def require_token(settings: SettingsDep, authorization: Annotated[str | None, He
     # compare bytes: compare_digest refuses str with non-ASCII characters (a header is latin-1)
     if scheme.lower() != "bearer" or not secrets.compare_digest(given.strip().encode("utf-8", "surrogateescape"),
                                                                  expected.encode("utf-8")):
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "this workbench needs 'Authorization: Bearer <token>' for writes",
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED,
+                            "this workbench needs 'Authorization: Bearer <token>' for writes",
                             headers={"WWW-Authenticate": "Bearer"})
 
 

@@ -11,7 +11,8 @@ robocal's wire TypedDicts carry their wire names (`RunResultDict` is `RunResult`
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from fastapi import APIRouter, FastAPI
 from fastapi.dependencies.models import Dependant
@@ -21,6 +22,9 @@ from fastapi.routing import APIRoute
 from ..schemas.common import ErrorBody
 from .deps import require_token
 from .security import UNSAFE_METHODS
+
+Responses = dict[int | str, dict[str, Any]]
+"""A route's `responses=`: the answers it declares besides its own, by status."""
 
 _ERROR_REF = {"$ref": "#/components/schemas/ErrorBody"}
 _GENERATED = ("HTTPValidationError", "ValidationError")
@@ -35,7 +39,8 @@ INVALID = "the request does not match its schema, or its content is refused (nam
 # where each path id comes from: (path, method, status, JSON pointer into that answer)
 ID_SOURCES: dict[str, tuple[tuple[str, str, str, str], ...]] = {
     "robot_id": (("/api/robots", "post", "201", "/id"),),
-    "campaign_id": (("/api/campaigns", "post", "201", "/id"), ("/api/campaigns/simulate", "post", "202", "/campaign/id")),
+    "campaign_id": (("/api/campaigns", "post", "201", "/id"),
+                    ("/api/campaigns/simulate", "post", "202", "/campaign/id")),
     "run_id": (("/api/runs", "post", "202", "/run/id"),),
     "job_id": (("/api/runs", "post", "202", "/job/id"), ("/api/campaigns/simulate", "post", "202", "/job/id")),
 }
@@ -44,8 +49,8 @@ ID_SOURCES: dict[str, tuple[tuple[str, str, str, str], ...]] = {
 def _add_links(paths: dict[str, Any]) -> None:
     """OpenAPI links from each creating operation to the operations that take its id, so a
     reader (or a client generator, or a fuzzer) knows which answer feeds which path."""
-    for path, operations in paths.items():
-        for method, op in operations.items():
+    for operations in paths.values():
+        for op in operations.values():
             for param in op.get("parameters", []):
                 if param.get("in") != "path" or param["name"] not in ID_SOURCES:
                     continue
@@ -93,11 +98,11 @@ def _error(description: str) -> dict[str, Any]:
 
 def _guarded_operations(routers: Sequence[APIRouter]) -> set[tuple[str, str]]:
     """(path, method) of every operation behind the write token."""
-    out = set()
+    out: set[tuple[str, str]] = set()
     for router in routers:
         for route in router.routes:
             if isinstance(route, APIRoute) and route.include_in_schema and _needs_token(route.dependant):
-                out |= {(route.path_format, m.lower()) for m in route.methods}
+                out |= {(route.path_format, m.lower()) for m in route.methods or ()}
     return out
 
 

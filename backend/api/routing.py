@@ -8,7 +8,8 @@ Starlette's router goes on: to the literal route (405 for a wrong method) or to 
 
 from __future__ import annotations
 
-from typing import Any, Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
+from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
@@ -41,7 +42,7 @@ def allowed_methods(routers: Sequence[APIRouter], scope: Scope) -> list[str]:
     for router in routers:
         for route in router.routes:
             if isinstance(route, APIRoute) and route.matches(scope)[0] is not Match.NONE:
-                methods |= route.methods
+                methods |= route.methods or set()
     return sorted(methods)
 
 

@@ -84,8 +84,8 @@ class RequestGuard:
         name, _ = split_host(host)
         if self.allowed is not None and name not in self.allowed:
             shown = host[:100] or "none"
-            return 400, (f"Host {shown!r} is not a name of this workbench (allowed: {', '.join(sorted(self.allowed))}); "
-                         f"add it to ROBOCAL_ALLOWED_HOSTS")
+            return 400, (f"Host {shown!r} is not a name of this workbench "
+                         f"(allowed: {', '.join(sorted(self.allowed))}); add it to ROBOCAL_ALLOWED_HOSTS")
         if scope["type"] == "http" and scope.get("method", "GET") not in UNSAFE_METHODS:
             return None
         origin = headers.get("origin")

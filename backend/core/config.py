@@ -6,6 +6,7 @@ Nothing is built at import time: `Settings()` is created by whoever starts the a
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import socket
 from pathlib import Path
@@ -21,14 +22,17 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROBOCAL_", extra="ignore")
 
     data_dir: Path = Field(default=Path("robocal-data"), description="directory of the SQLite file and job scratch")
-    database_url: str | None = Field(default=None, description="any SQLAlchemy URL; default sqlite:///<data_dir>/robocal.db")
-    api_token: SecretStr | None = Field(default=None, description="when set, every write needs 'Authorization: Bearer <token>'")
+    database_url: str | None = Field(default=None,
+                                     description="any SQLAlchemy URL; default sqlite:///<data_dir>/robocal.db")
+    api_token: SecretStr | None = Field(default=None,
+                                        description="when set, every write needs 'Authorization: Bearer <token>'")
     host: str = Field(default="127.0.0.1", description="bind address (loopback by default)")
     port: int = Field(default=8000, ge=0, le=65535)
     viewer: bool = Field(default=True, description="start the 3D viewer (viser) with the app")
     viewer_port: int = Field(default=8080, ge=0, le=65535, description="3D viewer port (next free one if taken)")
     upload_limit_mb: float = Field(default=64.0, gt=0, description="largest accepted upload")
-    workers: int = Field(default=1, ge=0, description="solver processes started with the app (0: none, use `robocal worker`)")
+    workers: int = Field(default=1, ge=0,
+                         description="solver processes started with the app (0: none, use `robocal worker`)")
     heartbeat_seconds: float = Field(default=1.0, gt=0)
     stale_after_seconds: float = Field(default=15.0, gt=0, description="a running job silent this long is recovered")
     max_attempts: int = Field(default=3, ge=1)
@@ -69,10 +73,8 @@ class Settings(BaseSettings):
             # reachable from the cell network: the names and addresses other PCs use for this one
             name = socket.gethostname()
             hosts |= {name.lower(), socket.getfqdn().lower()}
-            try:
+            with contextlib.suppress(OSError):
                 hosts |= {str(info[4][0]).lower() for info in socket.getaddrinfo(name, None)}
-            except OSError:
-                pass
         elif bind:
             hosts.add(bind)
         return frozenset(h for h in hosts if h)

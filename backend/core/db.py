@@ -7,12 +7,15 @@ migrations and the models agree on constraint names.
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
-from sqlalchemy import MetaData, create_engine, event
+from sqlalchemy import CursorResult, MetaData, Result, Table, create_engine, event
 from sqlalchemy.engine import Engine
+from sqlalchemy.engine.interfaces import DBAPIConnection
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
+from sqlalchemy.pool import ConnectionPoolEntry
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",
@@ -30,10 +33,25 @@ class Base(DeclarativeBase):
 
 
 def utcnow() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
-def _sqlite_pragmas(dbapi_connection, _record) -> None:  # noqa: ANN001
+def table_of(row: type[Base]) -> Table:
+    """The `Table` a row class is mapped to, for Core `insert` / `update` (SQLAlchemy types
+    `__table__` as any `FromClause`; every class here maps one table)."""
+    table = row.__table__
+    assert isinstance(table, Table), f"{row.__name__} is mapped to a {type(table).__name__}, expected a Table"
+    return table
+
+
+def rowcount(result: Result[*tuple[Any, ...]]) -> int:
+    """Rows an UPDATE or DELETE run by `Session.execute` matched (the session types its answer
+    as a `Result`; for these statements it is the driver's `CursorResult`)."""
+    assert isinstance(result, CursorResult), f"expected a DML statement's CursorResult, got {type(result).__name__}"
+    return result.rowcount
+
+
+def _sqlite_pragmas(dbapi_connection: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
     cur = dbapi_connection.cursor()
     cur.execute("PRAGMA journal_mode=WAL")
     cur.execute("PRAGMA foreign_keys=ON")

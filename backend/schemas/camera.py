@@ -3,7 +3,7 @@ per-image report. Pixels are `_px`, lengths `_mm`; the stored poses are mm / rad
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -81,7 +81,7 @@ class CircleGridIn(BaseModel):
         return CircleGrid(self.cols, self.rows, self.spacing_mm, self.diameter_mm, self.margin_mm)
 
 
-BoardIn = Annotated[Union[ChessboardIn, CircleGridIn], Field(discriminator="type")]
+BoardIn = Annotated[ChessboardIn | CircleGridIn, Field(discriminator="type")]
 
 
 class ImageUploadOptions(BaseModel):
@@ -92,7 +92,7 @@ class ImageUploadOptions(BaseModel):
     joint_unit: Literal["deg", "rad"] | None = Field(
         default=None, description="unit of unsuffixed joint columns q1..qN (suffixed ones, q1_deg, say their own)")
     max_rms_px: float = Field(default=1.0, gt=0, le=100, description="PnP fits worse than this are 'pnp failed'")
-    distortion_model: Literal[tuple(DISTORTION_MODELS)] = Field(  # type: ignore[valid-type]
+    distortion_model: Literal[tuple(DISTORTION_MODELS)] = Field(  # type: ignore[valid-type]  # robocal's DISTORTION_MODELS, read at run time
         default="k1k2", description="free distortion terms when calibrating from calibration_images")
 
 

@@ -69,7 +69,7 @@ class RobotCreate(BaseModel):
     dh_table: DhTable | None = None
 
     @model_validator(mode="after")
-    def _one_source(self) -> "RobotCreate":
+    def _one_source(self) -> RobotCreate:
         given = [k for k in ("builtin", "robot_file", "dh_table") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError(f"expected exactly one of 'builtin', 'robot_file', 'dh_table', got {given or 'none'}")

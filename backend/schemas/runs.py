@@ -88,7 +88,7 @@ class RunRead(BaseModel):
                                                      "(`RunResult` in the OpenAPI document), mm / deg")
 
     @classmethod
-    def from_row(cls, run: RunRow) -> "RunRead":
+    def from_row(cls, run: RunRow) -> RunRead:
         """The run as the API shows it: status is its job's, the result (as stored) only once succeeded."""
         status = run.job.status if run.job is not None else None
         split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
@@ -127,7 +127,7 @@ class ResultSummary(BaseModel):
                                   "`include_parameters=true`")
 
     @classmethod
-    def of_result(cls, result: RunResultDict, validation_key: str | None) -> "ResultSummary":
+    def of_result(cls, result: RunResultDict, validation_key: str | None) -> ResultSummary:
         """The summary of a stored result (`RunRead.result`'s form) and its validation key."""
         v, f = result["validation"], result["fit"]
         return cls(validation=None if v is None else ValidationSummary(
@@ -137,7 +137,7 @@ class ResultSummary(BaseModel):
 
 
     @classmethod
-    def of(cls, result: Result) -> "ResultSummary":
+    def of(cls, result: Result) -> ResultSummary:
         """The summary written with a result."""
         return cls.of_result(result.as_dict(), result.validation_key())
 
@@ -170,7 +170,7 @@ class RunSummary(BaseModel):
     summary: ResultSummary | None = Field(description="null until the job succeeded")
 
     @classmethod
-    def from_row(cls, run: RunRow, *, include_parameters: bool = False) -> "RunSummary":
+    def from_row(cls, run: RunRow, *, include_parameters: bool = False) -> RunSummary:
         """The run as a listing shows it, from its stored summary (the result is not read)."""
         status = run.job.status if run.job is not None else None
         split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)

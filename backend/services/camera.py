@@ -62,7 +62,7 @@ IMAGES_DIR, CALIBRATION_DIR = "images", "calibration"
 UNZIP_RATIO = 8
 JSON_PART_MAX = 64 * 1024
 MIN_CALIBRATION_VIEWS = 3
-_BOARD = TypeAdapter(BoardIn)
+_BOARD: TypeAdapter[BoardIn] = TypeAdapter(BoardIn)
 _SUFFIXED = re.compile(r"^(?:q|joint_?)\d+_([a-z]+)$", re.IGNORECASE)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ from sqlalchemy import delete, func, insert, select, update
 from robocal.measure.camera import (
     Board,
     CameraIntrinsics,
+    Detection,
     DetectionStatus,
     calibrate_intrinsics,
     import_campaign,
@@ -33,8 +35,9 @@ from robocal.measure.camera import (
 )
 from robocal.measure.camera.campaign import IMAGE_SUFFIXES
 from robocal.measure.checks import check_campaign
+from robocal.measure.sets import MeasurementSet
 
-from ..core.db import utcnow
+from ..core.db import rowcount, table_of, utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, CampaignStatus, MeasurementRow
 from ..schemas.camera import BoardIn
@@ -43,17 +46,17 @@ from .camera import CALIBRATION_DIR, FILE_PARTS, IMAGES_DIR, MIN_CALIBRATION_VIE
 from .campaigns import edge_noise, lock_open_campaign
 from .robots import load_robot_model
 
-_BOARD = TypeAdapter(BoardIn)
+_BOARD: TypeAdapter[BoardIn] = TypeAdapter(BoardIn)
 
 
 class _ProgressBoard:
     """The board, reporting progress each time `import_campaign` looks for it in an image
     (readable images of the right size; the others are reported by robocal without a look)."""
 
-    def __init__(self, board: Board, report, n: int) -> None:  # noqa: ANN001
+    def __init__(self, board: Board, report: Callable[[int, int], None], n: int) -> None:
         self._board, self._report, self._n, self._k = board, report, max(n, 1), 0
 
-    def detect(self, image: np.ndarray):  # noqa: ANN201
+    def detect(self, image: np.ndarray) -> Detection:
         self._report(self._k, self._n)
         self._k += 1
         return self._board.detect(image)
@@ -80,7 +83,9 @@ def _calibrate(folder: Path, board: Board, model: str, ctx: JobContext, span: fl
     """Zhang calibration from every image file under `folder`; per-view status and RMS."""
     files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
     rows: list[dict[str, Any]] = []
-    points, used, size = [], [], None
+    points: list[np.ndarray] = []
+    used: list[int] = []
+    size: tuple[int, int] | None = None
     for k, path in enumerate(files):
         name = path.relative_to(folder).as_posix()
         ctx.progress(span * k / len(files), f"calibration view {k + 1} of {len(files)}: {name}")
@@ -99,6 +104,7 @@ def _calibrate(folder: Path, board: Board, model: str, ctx: JobContext, span: fl
         if not det.found:
             rows.append(_row(name, det.status, det.reason))
             continue
+        assert det.image_points is not None, "a found board has its points"
         used.append(len(rows))
         rows.append(_row(name, DetectionStatus.OK))
         points.append(det.image_points)
@@ -106,12 +112,13 @@ def _calibrate(folder: Path, board: Board, model: str, ctx: JobContext, span: fl
         why = "; ".join(f"{r['file']}: {r['reason']}" for r in rows if r["status"] != "ok")[:400]
         raise BadInput(f"calibration_images: the board was found in {len(points)} of {len(files)} views, "
                        f"at least {MIN_CALIBRATION_VIEWS} are needed ({why})")
+    assert size is not None, "views with the board were read, so their size is known"
     ctx.progress(span, f"calibrating the camera from {len(points)} views")
     try:
         cal = calibrate_intrinsics(board.object_points(), points, size, model=model)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise BadInput(f"calibration_images: calibration failed: {exc}") from None
-    for i, rms in zip(used, cal.per_image_rms_px):
+    for i, rms in zip(used, cal.per_image_rms_px, strict=True):
         rows[i]["reprojection_rms_px"] = float(rms)
     return cal.intrinsics, {"model": model, "rms_px": float(cal.rms_px), "n_images": len(files),
                             "n_used": len(points), "std": _finite(cal.std), "images": rows}
@@ -149,7 +156,8 @@ def execute_import(ctx: JobContext) -> None:
         def report(k: int, n: int) -> None:
             ctx.progress(cal_span + span * k / n, f"looking for the board in image {k + 1} of {n}")
 
-        result = import_campaign(scratch / IMAGES_DIR, _ProgressBoard(board, report, int(p["n_listed"])), intrinsics,
+        progress = _ProgressBoard(board, report, int(p["n_listed"]))
+        result = import_campaign(scratch / IMAGES_DIR, progress, intrinsics,  # type: ignore[arg-type]  # a proxy board: robocal's Board is a union of its classes
                                  joints=scratch / FILE_PARTS["joints"], joint_unit=p["joint_unit"],
                                  n_joints=robot.n_joints, max_rms_px=float(p["max_rms_px"]))
         items = [_row(r["image"], r["status"], r["reason"], r["rms_px"]) for r in result.report()]
@@ -190,12 +198,12 @@ def _check_current(campaign: CampaignRow, job_id: int) -> None:
                        f"nothing was stored")
 
 
-def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any]],  # noqa: ANN001
+def _store(ctx: JobContext, campaign_id: int, data: MeasurementSet, *, items: list[dict[str, Any]],
            counts: dict[str, int], camera: dict[str, Any], units: dict[str, str]) -> None:
     """Replace the campaign's camera rows (the ok images of its previous import) by `data`,
     with the report, in one transaction; only while this job runs and is the campaign's
     latest import, and the campaign is open."""
-    M, table = MeasurementRow, CampaignRow.__table__
+    M, table = MeasurementRow, table_of(CampaignRow)
     running = ctx.owns_job()  # this attempt still owns the job (running, under its lease)
     with ctx.session_factory() as session:
         try:
@@ -223,11 +231,12 @@ def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any
             last = session.scalar(select(func.max(M.seq)).where(M.campaign_id == campaign_id))
             start = 0 if last is None else last + 1
             n = data.n_poses
+            assert data.rotation is not None, "camera poses carry their orientation"
             q, pos, rot = data.q.tolist(), data.position.tolist(), data.rotation.reshape(n, 9).tolist()
             rows = [{"campaign_id": campaign_id, "seq": start + k, "pose_id": ids[k], "q": q[k], "x": pos[k][0],
                      "y": pos[k][1], "z": pos[k][2], "rotation": rot[k], "weight": None, "cycle": None,
                      "target": None} for k in range(n)]
-            session.execute(insert(M.__table__), rows)
+            session.execute(insert(table_of(M)), rows)
             meta["camera_import"] = {**meta["camera_import"], "imported_at": utcnow().isoformat(), "stored": n}
             # the PnP noise robocal declares (identify reads it from a MeasurementSet's meta)
             noise = edge_noise({k: data.meta[k] for k in ("position_sigma_mm", "rotation_sigma_rad") if k in data.meta})
@@ -236,7 +245,7 @@ def _store(ctx: JobContext, campaign_id: int, data, *, items: list[dict[str, Any
                 update(table).where(table.c.id == campaign_id, table.c.status == CampaignStatus.OPEN, running)
                 .values(n_poses=select(func.count()).where(M.campaign_id == campaign_id).scalar_subquery(),
                         has_orientation=True, units=dict(units), meta=meta))
-            if done.rowcount != 1:
+            if rowcount(done) != 1:
                 raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or "
                                f"cancelled) or campaign {campaign_id} was closed: nothing was stored")
             session.commit()

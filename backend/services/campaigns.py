@@ -9,6 +9,7 @@ Rows hold internal units (q rad / mm, positions mm); pages show them in mm / deg
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,7 @@ from sqlalchemy.orm import Session
 from robocal.measure.sets import MeasurementSet
 from robocal.units import from_edge, to_edge
 
-from ..core.db import utcnow
+from ..core.db import rowcount, table_of, utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, CampaignStatus, Instrument, MeasurementRow
 from ..schemas.campaigns import CampaignCreate, CampaignRead, MeasurementList, MeasurementRead
@@ -76,10 +77,10 @@ def lock_open_campaign(session: Session, campaign_id: int) -> bool:
     instead fail on its stale snapshot. PostgreSQL: the UPDATE locks the row. Whatever a
     concurrent writer may have changed (pose count, seq, meta) is read after this.
     """
-    table = CampaignRow.__table__
+    table = table_of(CampaignRow)
     locked = session.execute(update(table).where(table.c.id == campaign_id, table.c.status == CampaignStatus.OPEN)
                              .values(n_poses=table.c.n_poses))
-    return bool(locked.rowcount == 1)
+    return rowcount(locked) == 1
 
 
 def check_writable(session: Session, *, campaign_id: int) -> None:
@@ -120,8 +121,9 @@ def list_measurements(session: Session, *, campaign_id: int, offset: int = 0, li
     if after_seq is not None:
         stmt = stmt.where(M.seq > after_seq)
     elif offset:
-        edge = lambda f: select(f(M.seq)).where(M.campaign_id == campaign_id).scalar_subquery()  # noqa: E731
-        n, low, high = session.execute(select(CampaignRow.n_poses, edge(func.min), edge(func.max))
+        low_seq = select(func.min(M.seq)).where(M.campaign_id == campaign_id).scalar_subquery()
+        high_seq = select(func.max(M.seq)).where(M.campaign_id == campaign_id).scalar_subquery()
+        n, low, high = session.execute(select(CampaignRow.n_poses, low_seq, high_seq)
                                        .where(CampaignRow.id == campaign_id)).one()
         stmt = stmt.where(M.seq >= offset) if low == 0 and high == n - 1 else stmt.offset(offset)
     rows = session.execute(stmt).all()
@@ -150,11 +152,10 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
                            .where(M.campaign_id == campaign_id).order_by(M.seq)).all()
     if not rows:
         raise BadInput(f"campaign {campaign_id} ({campaign.name!r}) has no measurements yet")
-    pose_id, q, x, y, z, rotation, weight, cycle, target = (list(c) for c in zip(*rows))
+    pose_id, q, x, y, z, rotation, weight, cycle, target = (list(c) for c in zip(*rows, strict=True))
     n = len(rows)
     rot = None if any(r is None for r in rotation) else np.array(rotation, dtype=float).reshape(n, 3, 3)
     w = None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight])
-    whole = lambda col: None if any(v is None for v in col) else np.array(col, dtype=int)  # noqa: E731
     meta: dict[str, Any] = {"source": f"campaign {campaign_id}", "campaign_id": campaign_id,
                             "campaign": campaign.name, "instrument": campaign.instrument.value}
     sim = campaign.meta.get("simulated")
@@ -163,8 +164,13 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
     # a camera import records the PnP noise robocal estimated for its poses
     meta.update(internal_noise(campaign.meta.get("pose_noise") or {}))
     return MeasurementSet(q=np.array(q, dtype=float), position=np.column_stack([x, y, z]).astype(float),
-                          rotation=rot, ids=np.array(pose_id), weights=w, cycle=whole(cycle),
-                          target=whole(target), meta=meta)
+                          rotation=rot, ids=np.array(pose_id), weights=w, cycle=_whole(cycle),
+                          target=_whole(target), meta=meta)
+
+
+def _whole(column: Sequence[int | None]) -> np.ndarray | None:
+    """An integer column (cycle, target) as an array; None unless every pose has a value."""
+    return None if any(v is None for v in column) else np.array(column, dtype=int)
 
 
 def internal_noise(record: dict[str, Any]) -> dict[str, Any]:
@@ -186,7 +192,8 @@ def edge_noise(record: dict[str, Any]) -> dict[str, Any]:
 
 def _json_values(texts: tuple[str | None, ...]) -> list[Any]:
     """JSON column values read as text, decoded in one pass (SQL NULL and JSON null: None)."""
-    return json.loads("[" + ",".join(t or "null" for t in texts) + "]")
+    values: list[Any] = json.loads("[" + ",".join(t or "null" for t in texts) + "]")
+    return values
 
 
 def cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSet:
@@ -198,12 +205,11 @@ def cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSe
                                   M.target).where(M.campaign_id == campaign.id).order_by(M.seq)).all()
     if not rows:
         raise BadInput(f"campaign {campaign.id} ({campaign.name!r}) has no measurements yet")
-    q, x, y, z, rotation, weight, cycle, target = zip(*rows)
+    q, x, y, z, rotation, weight, cycle, target = zip(*rows, strict=True)
     n = len(rows)
     rot = _json_values(rotation)
-    whole = lambda col: None if any(v is None for v in col) else np.array(col, dtype=int)  # noqa: E731
     return MeasurementSet(
         q=np.array(_json_values(q), dtype=float), position=np.column_stack([x, y, z]).astype(float),
         rotation=None if any(r is None for r in rot) else np.array(rot, dtype=float).reshape(n, 3, 3),
         weights=None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight]),
-        cycle=whole(cycle), target=whole(target), meta={"campaign_id": campaign.id})
+        cycle=_whole(cycle), target=_whole(target), meta={"campaign_id": campaign.id})

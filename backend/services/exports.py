@@ -11,7 +11,8 @@ from __future__ import annotations
 import csv
 import io
 import math
-from typing import Any, BinaryIO, Iterator
+from collections.abc import Iterator
+from typing import Any, BinaryIO
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -68,7 +69,8 @@ def compensated_targets(session: Session, *, settings: Settings, run_id: int, fi
     if len(content) > settings.upload_limit_bytes:
         raise TooLarge(f"file: larger than the {settings.upload_limit_mb:g} MB upload limit")
     scales = []
-    for field, unit, to_internal in (("length_unit", length_unit, length_scale), ("angle_unit", angle_unit, angle_scale)):
+    for field, unit, to_internal in (("length_unit", length_unit, length_scale),
+                                     ("angle_unit", angle_unit, angle_scale)):
         try:
             scales.append(to_internal(unit))
         except ValueError as exc:
@@ -89,7 +91,7 @@ def compensated_targets(session: Session, *, settings: Settings, run_id: int, fi
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow([*TARGET_COLUMNS, "converged"])
-    for pid, p, r, ok in zip(ids, xyz / ls, rxyz / sa, out.converged):
+    for pid, p, r, ok in zip(ids, xyz / ls, rxyz / sa, out.converged, strict=True):
         writer.writerow([pid, *(repr(float(v)) for v in (*p, *r)), "true" if ok else "false"])
     return buf.getvalue()
 
@@ -129,11 +131,11 @@ def _read_targets(text: str, n_joints: int) -> tuple[list[str], np.ndarray, np.n
         if len(r) <= max(cols):
             raise BadInput(f"line {n}: expected {max(cols) + 1} columns ({','.join(names)}), got {len(r)}")
         ids.append(r[cols[0]].strip())
-        row = [_number(r[c]) for c in cols[1:]]
-        for name, c, v in zip(names[1:], cols[1:], row):
+        numbers = [_number(r[c]) for c in cols[1:]]
+        for name, c, v in zip(names[1:], cols[1:], numbers, strict=True):
             if v is None:
                 raise BadInput(f"line {n}, column {name}: expected a finite number, got {r[c]!r}")
-        values.append(row)
+        values.append(numbers)
     arr = np.array(values, dtype=float)
     return ids, arr[:, :6], (arr[:, 6:] if len(names) > len(TARGET_COLUMNS) else None)
 
@@ -169,4 +171,5 @@ def _nominal_ik(nominal: Robot, T: np.ndarray, n_candidates: int = 256, starts: 
     z = (q - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
     score = np.linalg.norm(z, axis=-1) + 1e3 * (np.abs(z) > 1).any(axis=-1) \
         + 1e6 * ~ik.converged.reshape(len(T), starts)
-    return q[np.arange(len(T)), np.argmin(score, axis=1)]
+    best: np.ndarray = q[np.arange(len(T)), np.argmin(score, axis=1)]
+    return best

@@ -8,6 +8,7 @@ points at exactly the description it was computed with.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import func, select
@@ -75,7 +76,7 @@ def _from_file(spec: dict[str, Any]) -> Robot:
         raise BadInput(f"robot_file: {exc}") from None
 
 
-def _unit(units: dict[str, str], key: str, scale) -> float:  # noqa: ANN001
+def _unit(units: dict[str, str], key: str, scale: Callable[[str], float]) -> float:
     try:
         return scale(units.get(key, "mm" if key == "length" else "deg"))
     except ValueError as exc:

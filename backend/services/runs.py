@@ -8,7 +8,7 @@ of the same job overwrites the same row. Readers take it back with `stored_resul
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from sqlalchemy import func, select, update
@@ -23,7 +23,7 @@ from robocal.schemes import SCHEME_NAMES
 from robocal.schemes import scheme as scheme_of
 
 from ..core.config import Settings
-from ..core.db import utcnow
+from ..core.db import rowcount, utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, JobRow, JobStatus, MeasurementRow, RobotRow, RunRow
 from ..schemas.common import MAX_ID
@@ -65,7 +65,7 @@ def add_run(session: Session, *, settings: Settings, body: RunCreate) -> tuple[R
         n_valid = _campaign_poses(session, body.validation_campaign_id, robot, "validation_campaign_id")
     else:
         split = body.split or SplitSpec()
-        n_first = int(round(split.fraction * n))   # as MeasurementSet.split counts
+        n_first = round(split.fraction * n)   # as MeasurementSet.split counts
         if not 1 <= n_first < n:
             raise BadInput(f"split.fraction: {split.fraction} of the {n} pose(s) of campaign {body.campaign_id} "
                            f"leaves one side empty; expected a fraction giving 1..{n - 1} identification poses")
@@ -100,7 +100,7 @@ def _campaign_poses(session: Session, campaign_id: int, robot: Robot, field: str
     n = int(session.scalar(select(func.count()).select_from(MeasurementRow).where(where)) or 0)
     if n == 0:
         raise BadInput(f"{field}: campaign {campaign_id} ({campaign.name!r}) has no poses; expected at least 1")
-    q = session.scalar(select(MeasurementRow.q).where(where).order_by(MeasurementRow.seq).limit(1))
+    q = session.execute(select(MeasurementRow.q).where(where).order_by(MeasurementRow.seq).limit(1)).scalar_one()
     if len(q) != robot.n_joints:
         raise BadInput(f"{field}: campaign {campaign_id} has {len(q)} joint values per pose, "
                        f"robot {robot.name} has {robot.n_joints} joints")
@@ -136,8 +136,12 @@ def execute_run(ctx: JobContext) -> None:
         valid = (_first(load_measurements(session, run.validation_campaign_id), ctx.payload.get("validation_poses"))
                  if run.validation_campaign_id else None)
         scheme, options = run.scheme, dict(run.options or {})
-        split = (run.split_fraction, run.split_seed or 0)
-    ident, valid = (data, valid) if valid is not None else data.split(*split)
+        fraction, seed = run.split_fraction, run.split_seed or 0
+    if valid is not None:
+        ident = data
+    else:
+        assert fraction is not None, f"run {run_id} has neither a validation campaign nor a split (see add_run)"
+        ident, valid = data.split(fraction, seed)
     result = build_run_result(nominal, ident, valid, scheme, parameters=options.get("parameters"),
                               loss=options.get("loss") or "linear", noise_mm=options.get("noise_mm"),
                               callback=ctx.should_continue)
@@ -146,10 +150,9 @@ def execute_run(ctx: JobContext) -> None:
     # a re-run overwrites the same row; an attempt whose job was recovered, re-claimed or
     # cancelled meanwhile stores nothing
     with ctx.session_factory() as session:
-        stored = session.execute(update(RunRow).where(RunRow.id == run_id, RunRow.job_id == ctx.job_id,
-                                                      ctx.owns_job())
-                                 .values(result=result.as_dict(), summary=ResultSummary.of(result).model_dump(),
-                                         finished_at=utcnow())).rowcount
+        stored = rowcount(session.execute(
+            update(RunRow).where(RunRow.id == run_id, RunRow.job_id == ctx.job_id, ctx.owns_job())
+            .values(result=result.as_dict(), summary=ResultSummary.of(result).model_dump(), finished_at=utcnow())))
         session.commit()
     if not stored:
         raise Conflict(f"job {ctx.job_id} is no longer running under this attempt (recovered or cancelled): "
@@ -165,7 +168,8 @@ def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
 def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int | None = None) -> list[RunRow]:
     """Runs, oldest first, with their jobs. The result column is not read (its size grows with
     the validation poses): a listing shows `RunRow.summary`; `run.result` loads on access."""
-    stmt = select(RunRow).options(selectinload(RunRow.job), selectinload(RunRow.robot), defer(RunRow.result)).order_by(RunRow.id)
+    stmt = (select(RunRow).options(selectinload(RunRow.job), selectinload(RunRow.robot), defer(RunRow.result))
+            .order_by(RunRow.id))
     if robot_id is not None:
         stmt = stmt.where(RunRow.robot_id == robot_id)
     if campaign_id is not None:

@@ -25,7 +25,7 @@ from robocal.robot import Robot
 from robocal.units import from_edge, to_edge
 
 from ..core.config import Settings
-from ..core.db import utcnow
+from ..core.db import table_of, utcnow
 from ..errors import Conflict, NotFound
 from ..models import CampaignRow, CampaignStatus, JobRow, MeasurementRow
 from ..models import Instrument as InstrumentName
@@ -111,7 +111,7 @@ def execute_simulation(ctx: JobContext) -> None:
     ctx.progress(0.1, "sampling regular poses")
     joints = [sample_regular_joints(nominal, n, rng) for _, n in targets]
     sets = []
-    for k, ((campaign_id, n), q) in enumerate(zip(targets, joints)):
+    for k, ((campaign_id, n), q) in enumerate(zip(targets, joints, strict=True)):
         ctx.progress(0.3 + 0.4 * k / len(targets), f"measuring {n} poses for campaign {campaign_id}")
         sets.append(measure(true, q, instrument, rng, ids=[str(i) for i in range(n)]))
     ctx.progress(0.8, "storing the measurements")
@@ -119,8 +119,8 @@ def execute_simulation(ctx: JobContext) -> None:
     with ctx.session_factory() as session:
         ids = [c for c, _ in targets]
         session.execute(delete(MeasurementRow).where(MeasurementRow.campaign_id.in_(ids)))
-        for (campaign_id, _), data in zip(targets, sets):
-            session.execute(insert(MeasurementRow.__table__), _rows(campaign_id, data))
+        for (campaign_id, _), data in zip(targets, sets, strict=True):
+            session.execute(insert(table_of(MeasurementRow)), _rows(campaign_id, data))
             row = session.get(CampaignRow, campaign_id)
             assert row is not None
             sim = {**row.meta["simulated"], "state": "done", "true_parameters": truth_params,

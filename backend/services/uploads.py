@@ -26,7 +26,7 @@ from robocal.measure.sets import MeasurementSet
 from robocal.robot import Robot
 from robocal.units import to_edge
 
-from ..core.db import utcnow
+from ..core.db import table_of, utcnow
 from ..errors import BadInput, Conflict
 from ..models import CampaignRow, MeasurementRow
 from ..schemas.campaigns import (
@@ -61,11 +61,12 @@ def _csv_options(options: CsvUploadOptions) -> dict[str, Any]:
             "format": options.format, **units}
 
 
-def _parse_csv(file: IO[bytes], filename: str, options: CsvUploadOptions) -> ParsedUpload:
-    """robocal's reading of the uploaded CSV; its refusal as a `CsvRefused` (422)."""
+def _parse_csv(file: IO[bytes], filename: str, options: CsvUploadOptions, robot: Robot) -> ParsedUpload:
+    """robocal's reading of the uploaded CSV for `robot` (a prismatic joint's column is a length);
+    its refusal as a `CsvRefused` (422)."""
     text = named_text(file, filename)
     try:
-        return read_upload_csv(text, **_csv_options(options))
+        return read_upload_csv(text, joint_types=robot.joint_types, **_csv_options(options))
     except MeasurementFileError as exc:
         raise CsvRefused(str(exc), header=exc.header) from None
     finally:
@@ -80,7 +81,8 @@ def upload_csv(session: Session, *, campaign_id: int, file: IO[bytes], filename:
     campaign) or BadInput (the message names line and column, or the field).
     """
     campaign = writable_campaign(session, campaign_id)
-    return _append(session, campaign, _parse_csv(file, filename, options), source=filename)
+    robot = load_robot_model(session, campaign.robot_id)
+    return _append(session, campaign, _parse_csv(file, filename, options, robot), source=filename)
 
 
 def preview_csv(session: Session, *, campaign_id: int, file: IO[bytes], filename: str,
@@ -91,8 +93,8 @@ def preview_csv(session: Session, *, campaign_id: int, file: IO[bytes], filename
     concurrent upload can still change the answer). Raises NotFound, Conflict, BadInput."""
     campaign = writable_campaign(session, campaign_id)
     try:
-        parsed = _parse_csv(file, filename, options)
         robot = load_robot_model(session, campaign.robot_id)
+        parsed = _parse_csv(file, filename, options, robot)
         rows = _rows(robot, campaign.id, parsed, source=filename)
         n_stored, has_orientation = session.execute(
             select(CampaignRow.n_poses, CampaignRow.has_orientation).where(CampaignRow.id == campaign.id)).one()
@@ -129,7 +131,7 @@ def upload_json(session: Session, *, campaign_id: int, payload: Any) -> UploadRe
     """Append the poses of a robocal JSON payload `{"units": {...}, "poses": [...]}`."""
     campaign = writable_campaign(session, campaign_id)
     try:
-        parsed = read_upload_json(payload)
+        parsed = read_upload_json(payload, joint_types=load_robot_model(session, campaign.robot_id).joint_types)
     except MeasurementFileError as exc:
         raise BadInput(str(exc)) from None
     return _append(session, campaign, parsed, source="JSON body")
@@ -200,7 +202,7 @@ def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, so
     rows = _rows(load_robot_model(session, campaign.robot_id), campaign.id, parsed, source=source)
     n = len(rows)
     record = {"source": source, "format": mset.meta.get("format", "default"), "added": n, "units": dict(parsed.units)}
-    table = CampaignRow.__table__
+    table = table_of(CampaignRow)
     try:
         if not lock_open_campaign(session, campaign.id):
             raise Conflict(f"campaign {campaign.id} was closed during the upload: nothing was stored")
@@ -212,7 +214,7 @@ def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, so
         _number(rows, _next_seq(session, campaign.id), parsed.ids_generated)
         meta = dict(meta or {})
         meta["uploads"] = [*list(meta.get("uploads", []))[-99:], {**record, "at": utcnow().isoformat()}]
-        session.execute(insert(MeasurementRow.__table__), rows)  # one executemany, no ORM bookkeeping per row
+        session.execute(insert(table_of(MeasurementRow)), rows)  # one executemany, no ORM bookkeeping per row
         session.execute(update(table).where(table.c.id == campaign.id)
                         .values(n_poses=select(func.count()).where(MeasurementRow.campaign_id == campaign.id)
                                 .scalar_subquery(),

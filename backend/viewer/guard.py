@@ -34,9 +34,10 @@ import inspect
 import logging
 import secrets
 import threading
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
-from typing import Any, Awaitable, Callable, Mapping
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 import viser
@@ -74,7 +75,7 @@ class ViewerGuard:
     token: str | None = None
 
     @classmethod
-    def from_settings(cls, settings: Settings) -> "ViewerGuard":
+    def from_settings(cls, settings: Settings) -> ViewerGuard:
         """The settings' Host allow-list; the API token when it is set and the bind is not loopback."""
         token = None
         if settings.api_token is not None and not settings.is_loopback_bind():
@@ -120,9 +121,9 @@ class ViewerGuard:
             if refusal is not None:
                 log.warning("3D viewer: refused %s from %s: %s", _url_path(request.path),
                             _peer(connection), refusal.reason)
-                response = connection.respond(refusal.status, refusal.reason + "\n")
-                response.headers["Cache-Control"] = "no-store"
-                return response
+                refused = connection.respond(refusal.status, refusal.reason + "\n")
+                refused.headers["Cache-Control"] = "no-store"
+                return refused
             response = inner(connection, request) if inner is not None else None
             if inspect.isawaitable(response):
                 response = await response
@@ -220,11 +221,11 @@ def start_guarded_viser(guard: ViewerGuard, *, host: str, port: int, label: str,
             attached.append(True)
         return original(handler, *args, **kwargs)
 
-    module.serve = serve  # type: ignore[assignment]
+    module.serve = serve  # type: ignore[assignment, misc]  # patching websockets' `serve` class with a function
     try:
         server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
     finally:
-        module.serve = original  # type: ignore[assignment]
+        module.serve = original  # type: ignore[misc]  # restoring it: mypy refuses any assignment to a class name
         _start_lock.release()
     if not attached:
         server.stop()

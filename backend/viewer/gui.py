@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import viser
@@ -13,42 +12,42 @@ import viser
 from robocal.robot import Robot
 
 from .scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR
-from .text import Markdown, SafeGui
+from .text import Dropdown, Markdown, MarkdownPanel, SafeGui
 
 NO_RUNS = "(no finished run yet)"
 FREE_JOINTS = "(sliders)"
 DEFAULT_EXAGGERATION = 100.0
 
-LEGEND = Markdown("""\
-<span style="color:rgb{n}">■</span> nominal model ·
-<span style="color:rgb{c}">■</span> calibrated model ·
-<span style="color:rgb{m}">●</span> measured TCP (validation poses)
+LEGEND = Markdown(f"""\
+<span style="color:rgb{NOMINAL_COLOR}">■</span> nominal model ·
+<span style="color:rgb{CALIBRATED_COLOR}">■</span> calibrated model ·
+<span style="color:rgb{MEASURED_COLOR}">●</span> measured TCP (validation poses)
 
 Error lines start at each model's predicted TCP and point toward the measurement,
 × the exaggeration (orange: measured − calibrated, grey-blue: measured − nominal).
 Lengths in the scene are metres. The arms are true to their models (they differ by
 millimetres) unless "Arm difference ×" moves the calibrated one k times as far from the nominal.
-""".format(n=NOMINAL_COLOR, c=CALIBRATED_COLOR, m=MEASURED_COLOR))
+""")
 
 
 @dataclass
 class ViewerGui:
     """The viser GUI handles (shared by every tab)."""
 
-    run: Any
-    refresh: Any
-    info: Any
-    exaggeration: Any
-    arm_exaggeration: Any
-    show_nominal: Any
-    show_calibrated: Any
-    show_measured: Any
-    show_residuals_calibrated: Any
-    show_residuals_nominal: Any
-    pose: Any
-    zero: Any
-    joints_folder: Any
-    joints: list[Any] = field(default_factory=list)
+    run: Dropdown
+    refresh: viser.GuiButtonHandle
+    info: MarkdownPanel
+    exaggeration: viser.GuiSliderHandle[float]
+    arm_exaggeration: viser.GuiSliderHandle[float]
+    show_nominal: viser.GuiCheckboxHandle
+    show_calibrated: viser.GuiCheckboxHandle
+    show_measured: viser.GuiCheckboxHandle
+    show_residuals_calibrated: viser.GuiCheckboxHandle
+    show_residuals_nominal: viser.GuiCheckboxHandle
+    pose: Dropdown
+    zero: viser.GuiButtonHandle
+    joints_folder: viser.GuiFolderHandle
+    joints: list[viser.GuiSliderHandle[float]] = field(default_factory=list)
 
 
 def build_gui(gui: SafeGui, server: viser.ViserServer) -> ViewerGui:

@@ -21,13 +21,11 @@ re-added under the same name):
 
 from __future__ import annotations
 
-from typing import Union
-
 import numpy as np
 from scipy.spatial.transform import Rotation
-from viser import ClientHandle, ViserServer
+from viser import ClientHandle, FrameHandle, ViserServer
 
-Target = Union[ViserServer, ClientHandle]
+Target = ViserServer | ClientHandle
 Rgb = tuple[int, int, int]
 
 MM_TO_M = 1e-3
@@ -49,7 +47,7 @@ def wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     if R.ndim < 2 or R.shape[-2:] != (3, 3):
         raise ValueError(f"expected rotation matrices with shape (..., 3, 3), got {R.shape}")
-    flat = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(scalar_first=True)
+    flat: np.ndarray = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(scalar_first=True)
     return flat.reshape(*R.shape[:-2], 4)
 
 
@@ -64,7 +62,8 @@ def link_segments(positions_m: np.ndarray) -> np.ndarray:
     p = np.asarray(positions_m, dtype=float)
     seg = np.stack([p[:-1], p[1:]], axis=1)
     keep = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1) > _MIN_SEGMENT_M
-    return seg[keep]
+    kept: np.ndarray = seg[keep]
+    return kept
 
 
 def residual_segments(start_mm: np.ndarray, error_mm: np.ndarray, exaggeration: float) -> np.ndarray:
@@ -122,7 +121,7 @@ class ArmScene:
         self.axes_radius_m = axes_radius_m
         self.point_size_m = point_size_m
         self.residual_px = residual_px
-        self.roots: dict[str, object] = {}   # root name -> frame handle
+        self.roots: dict[str, FrameHandle] = {}   # root name -> frame handle
 
     # --- roots -----------------------------------------------------------------------------
     def _root(self, root: str) -> None:
@@ -135,7 +134,7 @@ class ArmScene:
         """Show or hide everything under `root` (no-op for a root never drawn)."""
         handle = self.roots.get(root)
         if handle is not None:
-            handle.visible = bool(visible)  # type: ignore[attr-defined]
+            handle.visible = bool(visible)
 
     def clear(self, root: str) -> None:
         """Remove the children of `root` (the root stays, keeping its visibility)."""

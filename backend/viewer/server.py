@@ -36,15 +36,16 @@ from __future__ import annotations
 import ipaddress
 import logging
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, Callable, Sequence
+from typing import Any, TypeVar, TypeVarTuple
 
 import numpy as np
 import viser
 from sqlalchemy.orm import Session, sessionmaker
 
 from robocal.kinematics import link_frames
-from robocal.robot import Robot
+from robocal.robot import JointType, Robot
 from robocal.units import edge_unit, from_edge, to_edge
 
 from ..core.config import Settings
@@ -61,6 +62,9 @@ NOMINAL, CALIBRATED, MEASURED = "/nominal", "/calibrated", "/measured"
 RESIDUALS_CALIBRATED, RESIDUALS_NOMINAL = "/residuals/calibrated", "/residuals/nominal"
 
 SELECT_TIMEOUT_S = 60.0
+
+T = TypeVar("T")
+Ts = TypeVarTuple("Ts")
 
 
 class ViewerHandle:
@@ -81,10 +85,10 @@ class ViewerHandle:
         self._labels: dict[str, int] = {}
         self._run: RunView | None = None
         self._q = np.zeros(0)
-        self._joint_key: tuple | None = None
+        self._joint_key: tuple[tuple[JointType, ...], bytes] | None = None   # joint types and limits
         self.scene = ArmScene(server)
         self.gui = self._build_gui()
-        server.on_client_connect(lambda _client: self._submit(self._refresh_runs))
+        server.on_client_connect(lambda _client: self._queue(self._refresh_runs))
         self._submit(self._refresh_runs)   # and show the newest finished run, if any
 
     # --- public API (any thread) ------------------------------------------------------------
@@ -116,7 +120,7 @@ class ViewerHandle:
         return f"http://{url_host(host or self._settings.host)}:{self.port}/"
 
     def select_run(self, run_id: int, *, wait: bool = True, timeout: float = SELECT_TIMEOUT_S
-                   ) -> RunView | Future:
+                   ) -> RunView | Future[RunView]:
         """Show run `run_id` (both arms at the current joints, its validation points and
         errors). `wait=False` returns the Future. Raises NotFound / Conflict."""
         fut = self._submit(self._select, int(run_id))
@@ -145,13 +149,13 @@ class ViewerHandle:
         self._executor.shutdown(wait=True, cancel_futures=True)
         try:
             self.server.stop()
-        except Exception:  # noqa: BLE001 — shutting down: log, never raise
+        except Exception:  # shutting down: log, never raise
             log.exception("stopping the 3D viewer failed")
 
     # --- worker thread ------------------------------------------------------------------------
-    def _submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+    def _submit(self, fn: Callable[[*Ts], T], *args: *Ts) -> Future[T]:
         """Queue `fn(*args)` on the viewer's worker thread (GUI callbacks and API calls alike)."""
-        def run() -> Any:
+        def run() -> T:
             try:
                 return fn(*args)
             except (NotFound, Conflict, ValueError):   # the caller's mistake: its Future says so
@@ -165,9 +169,13 @@ class ViewerHandle:
                 return self._executor.submit(run)
         except RuntimeError:    # shut down meanwhile
             pass
-        fut: Future = Future()
+        fut: Future[T] = Future()
         fut.set_exception(RuntimeError("the 3D viewer is stopped"))
         return fut
+
+    def _queue(self, fn: Callable[[*Ts], object], *args: *Ts) -> None:
+        """`_submit` for a GUI callback, which has no use for the Future (failures are logged)."""
+        self._submit(fn, *args)
 
     def _sync(self) -> Syncing:
         return Syncing(self._local)
@@ -240,7 +248,9 @@ class ViewerHandle:
 
     def _go_to_pose(self, shown: str) -> None:
         view = self._run
-        rows = [i for i, p in enumerate(view.pose_ids) if to_plain(p) == shown] if view is not None else []
+        if view is None:
+            return
+        rows = [i for i, p in enumerate(view.pose_ids) if to_plain(p) == shown]
         if not rows:   # FREE_JOINTS, or a pose of a run no longer shown
             return
         self._q = view.q[rows[0]].copy()
@@ -310,29 +320,29 @@ class ViewerHandle:
         g = build_gui(self._gui_api, self.server)
         run, pose = g.run, g.pose
 
-        @run.on_update
-        def _(_event: Any) -> None:
+        def run_chosen(_event: Any) -> None:
             if self._syncing():
                 return
             run_id = self._labels.get(run.value)
             if run_id is not None and (self._run is None or self._run.run_id != run_id):
                 self._submit(self._select_reporting, run_id)
 
-        g.refresh.on_click(lambda _e: self._submit(self._refresh_runs))
-        g.exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_measurements))
-        g.arm_exaggeration.on_update(lambda _e: None if self._syncing() else self._submit(self._redraw_arms))
+        run.on_update(run_chosen)
+        g.refresh.on_click(lambda _e: self._queue(self._refresh_runs))
+        g.exaggeration.on_update(lambda _e: None if self._syncing() else self._queue(self._redraw_measurements))
+        g.arm_exaggeration.on_update(lambda _e: None if self._syncing() else self._queue(self._redraw_arms))
         for box in (g.show_nominal, g.show_calibrated, g.show_measured, g.show_residuals_calibrated,
                     g.show_residuals_nominal):
-            box.on_update(lambda _e: None if self._syncing() else self._submit(self._apply_visibility))
-        pose.on_update(lambda _e: None if self._syncing() else self._submit(self._go_to_pose, pose.value))
-        g.zero.on_click(lambda _e: self._submit(self._zero))
+            box.on_update(lambda _e: None if self._syncing() else self._queue(self._apply_visibility))
+        pose.on_update(lambda _e: None if self._syncing() else self._queue(self._go_to_pose, pose.value))
+        g.zero.on_click(lambda _e: self._queue(self._zero))
         return g
 
     def _select_reporting(self, run_id: int) -> None:
         """A selection from the GUI: failures go to the info panel (and the log)."""
         try:
             self._select(run_id)
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001 — shown in the info panel: the GUI stays usable
             log.warning("3D viewer: run %d could not be shown: %s", run_id, exc)
             with self._sync():
                 self.gui.info.content = Markdown("Run #{} could not be shown: {}").format(run_id, exc)
@@ -362,8 +372,8 @@ class ViewerHandle:
     def _write_sliders(self) -> None:
         assert self._run is not None
         values = to_edge(self._q, self._run.nominal.joint_units)
-        for slider, v in zip(self.gui.joints, values):
-            slider.value = float(v)
+        for slider, v in zip(self.gui.joints, values, strict=False):  # after a failed rebuild: those there are
+            slider.value = float(v)  # type: ignore[misc]  # viser's `value` has a setter that mypy does not see
 
     def _syncing(self) -> bool:
         return bool(getattr(self._local, "syncing", False))

@@ -50,7 +50,8 @@ def _start_viser(host: str, port: int, timeout: float, guard: ViewerGuard) -> vi
         raise box["error"]
     if "server" not in box:
         raise TimeoutError(f"viser did not start on {host}:{port} within {timeout:.0f} s")
-    return box["server"]
+    server: viser.ViserServer = box["server"]
+    return server
 
 
 def start_viewer(*, settings: Settings, factory: sessionmaker[Session], start_timeout: float = START_TIMEOUT_S,
@@ -66,7 +67,7 @@ def start_viewer(*, settings: Settings, factory: sessionmaker[Session], start_ti
         return None
     try:
         server = _start_viser(host, port, start_timeout, guard)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 — whatever stops viser, the app runs without its 3D view
         log.error("3D viewer not started on %s:%s (%s); the app runs without it", host, port, exc)
         return None
     try:

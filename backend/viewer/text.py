@@ -22,7 +22,10 @@ from __future__ import annotations
 
 import re
 import string
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any, Generic, TypeVar
+
+from viser import GuiApi, GuiDropdownHandle, GuiMarkdownHandle
 
 __all__ = ["Markdown", "SafeGui", "to_markdown", "to_plain"]
 
@@ -38,7 +41,7 @@ class Markdown(str):
 
     __slots__ = ()
 
-    def format(self, *args: Any, **kwargs: Any) -> "Markdown":  # type: ignore[override]
+    def format(self, *args: Any, **kwargs: Any) -> Markdown:
         """`str.format` with every value escaped (`Markdown` values and numbers as they are)."""
         return Markdown(_FORMATTER.vformat(self, args, kwargs))
 
@@ -66,12 +69,16 @@ def to_plain(value: object) -> str:
     return _CONTROL.sub(" ", str(value)).translate(_PLAIN_TABLE)
 
 
-class _Handle:
+H = TypeVar("H")
+
+
+class _Handle(Generic[H]):
     """A viser GUI handle whose text properties go through this module; the rest passes through."""
 
     __slots__ = ("handle",)
+    handle: H
 
-    def __init__(self, handle: Any) -> None:
+    def __init__(self, handle: H) -> None:
         object.__setattr__(self, "handle", handle)
 
     def __getattr__(self, name: str) -> Any:
@@ -84,7 +91,7 @@ class _Handle:
             setattr(self.handle, name, value)
 
 
-class MarkdownPanel(_Handle):
+class MarkdownPanel(_Handle[GuiMarkdownHandle]):
     """viser's markdown handle: `.content` is always `to_markdown` of what it is given."""
 
     __slots__ = ()
@@ -98,7 +105,7 @@ class MarkdownPanel(_Handle):
         self.handle.content = to_markdown(value)
 
 
-class Dropdown(_Handle):
+class Dropdown(_Handle[GuiDropdownHandle[str]]):
     """viser's dropdown handle: `.options` and `.value` are always `to_plain` of what they are given."""
 
     __slots__ = ()
@@ -117,7 +124,7 @@ class Dropdown(_Handle):
 
     @value.setter
     def value(self, value: object) -> None:
-        self.handle.value = to_plain(value)
+        self.handle.value = to_plain(value)  # type: ignore[misc]  # viser's `value` has a setter that mypy does not see
 
 
 class SafeGui:
@@ -127,7 +134,7 @@ class SafeGui:
     are the viewer's own constants.
     """
 
-    def __init__(self, gui: Any) -> None:
+    def __init__(self, gui: GuiApi) -> None:
         self._gui = gui
 
     def add_markdown(self, content: object, **kwargs: Any) -> MarkdownPanel:

@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import secrets
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from sqlalchemy import ColumnElement, and_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from ..core.db import utcnow
+from ..core.db import rowcount, utcnow
 from ..models import JobRow, JobStatus
 
 
@@ -188,11 +188,11 @@ def requeue_own(factory: sessionmaker[Session], worker_id: str) -> int:
                               .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
                                       message="re-queued at shutdown", attempts=JobRow.attempts - 1))
         session.commit()
-        return int(res.rowcount or 0)
+        return rowcount(res)
 
 
 def as_aware(dt: datetime | None) -> datetime | None:
     """SQLite hands back naive datetimes; they are UTC."""
     if dt is not None and dt.tzinfo is None:
-        return dt.replace(tzinfo=timezone.utc)
+        return dt.replace(tzinfo=UTC)
     return dt

@@ -6,8 +6,9 @@ recovered meanwhile stores nothing."""
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from sqlalchemy import Exists, select
 from sqlalchemy.orm import Session, sessionmaker
@@ -23,9 +24,10 @@ class JobContext:
     """What a task body sees: its job, a session factory, the progress reporter, and the
     lease of this attempt.
 
-    `progress(fraction, message)` stores progress and heartbeat and raises robocal's `Cancelled` (the one cancel exception: a solve's callback raises it too)
-    when the job was asked to stop (or is no longer this attempt's); `should_continue(fraction,
-    message)` is the same as a boolean, the shape `robocal.identify(callback=…)` expects.
+    `progress(fraction, message)` stores progress and heartbeat and raises robocal's `Cancelled`
+    (the one cancel exception: a solve's callback raises it too) when the job was asked to stop
+    (or is no longer this attempt's); `should_continue(fraction, message)` is the same as a
+    boolean, the shape `robocal.identify(callback=…)` expects.
     """
 
     job_id: int
@@ -64,4 +66,5 @@ def resolve(kind: str) -> Callable[[JobContext], None]:
     except KeyError:
         raise ValueError(f"unknown job kind {kind!r}: expected one of {sorted(TASKS)}") from None
     module, _, name = target.partition(":")
-    return getattr(importlib.import_module(module), name)
+    task: Callable[[JobContext], None] = getattr(importlib.import_module(module), name)
+    return task

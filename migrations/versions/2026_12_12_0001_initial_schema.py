@@ -1,7 +1,7 @@
 """Initial schema: robots (versions), campaigns, measurements, jobs, runs.
 
 Revision ID: c2b71543e9ef
-Revises: 
+Revises:
 Create Date: 2026-12-12 21:01:32.451818
 """
 

@@ -36,9 +36,9 @@ import stat
 import struct
 import zipfile
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import Sequence
 
 from .image_header import IMAGE_FORMATS, image_format, read_image_header
 
@@ -82,8 +82,9 @@ class ExtractedZip:
     skipped: tuple[tuple[str, str], ...]
 
 
-def extract_zip(archive: str | os.PathLike, destination: str | os.PathLike, *, limits: ZipLimits = ZipLimits(),
-                image_suffixes: Sequence[str] = (), others: bool = True, label: str | None = None) -> ExtractedZip:
+def extract_zip(archive: str | os.PathLike[str], destination: str | os.PathLike[str], *,
+                limits: ZipLimits = ZipLimits(), image_suffixes: Sequence[str] = (), others: bool = True,
+                label: str | None = None) -> ExtractedZip:
     """Unpack the zip `archive` into `destination` (see the module docstring for the checks).
 
     Args:

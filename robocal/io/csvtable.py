@@ -25,12 +25,15 @@ import csv
 import io
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import IO, Iterator, NamedTuple, Union
+from typing import IO, NamedTuple, TypeAlias
 
 import numpy as np
 
-Source = Union[str, os.PathLike, bytes, IO[str]]
+from robocal.typing import FloatArray, IntArray, StrArray
+
+Source: TypeAlias = str | os.PathLike[str] | bytes | IO[str]
 DELIMITERS = (",", ";", "\t")
 #: longest accepted line, in characters: the widest shipped layout (ipa-6d, 26 columns) needs
 #: ~400; 64 Ki leaves room for hundreds of columns yet bounds what one row can cost
@@ -65,7 +68,7 @@ class CsvTable:
             raise csv_error(self.source, self.header_line, name,
                          f"missing column; the header has {list(self.header)}") from None
 
-    def text(self, name: str) -> np.ndarray:
+    def text(self, name: str) -> StrArray:
         """(N,) stripped strings of column `name`; empty cells -> ValueError."""
         i = self.index(name)
         out = np.array([r[i].strip() for r in self.rows], dtype=str)
@@ -74,7 +77,7 @@ class CsvTable:
             raise csv_error(self.source, self.lines[empty[0]], name, "empty cell: expected a value")
         return out
 
-    def numbers(self, name: str) -> np.ndarray:
+    def numbers(self, name: str) -> FloatArray:
         """(N,) finite floats of column `name`, honouring the declared decimal mark."""
         i = self.index(name)
         cells = [r[i] for r in self.rows]
@@ -90,7 +93,7 @@ class CsvTable:
             raise csv_error(self.source, self.lines[bad[0]], name, f"expected a finite number, got {raw!r}")
         return values
 
-    def integers(self, name: str) -> np.ndarray:
+    def integers(self, name: str) -> IntArray:
         """(N,) ints of column `name` (cells like '3' or '3.0')."""
         values = self.numbers(name)
         bad = np.nonzero(values != np.round(values))[0]
@@ -99,7 +102,7 @@ class CsvTable:
             raise csv_error(self.source, self.lines[bad[0]], name, f"expected an integer, got {raw!r}")
         return values.astype(int)
 
-    def unique_ids(self, name: str) -> np.ndarray:
+    def unique_ids(self, name: str) -> StrArray:
         """(N,) stripped id strings; duplicates -> ValueError naming them and their lines."""
         ids = self.text(name)
         values, inverse, counts = np.unique(ids, return_inverse=True, return_counts=True)
@@ -277,7 +280,7 @@ class _NamedText(io.TextIOWrapper):
         self._display_name = display_name
 
     @property
-    def name(self) -> str:  # type: ignore[override]
+    def name(self) -> str:
         return self._display_name
 
 

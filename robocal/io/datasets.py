@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Unpack
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -24,11 +25,15 @@ from robocal.geometry import make_transform
 from robocal.io.csvtable import CsvTable, Source, read_csv_table, read_header_fields
 from robocal.io.measurements import (
     DEFAULT_LAYOUT,
+    CsvOptions,
+    JointTypes,
     default_columns,
     euler_to_matrix,
     read_measurements_csv,
 )
 from robocal.measure.sets import MeasurementSet
+from robocal.robot import JointType
+from robocal.typing import FloatArray
 from robocal.units import angle_scale, length_scale
 
 TRACKER_GRID_PREFIX = ("step_order", "x_t", "y_t", "z_t", "x_dif", "y_dif", "z_dif")
@@ -60,13 +65,32 @@ def detect_format(header_fields: list[str]) -> str | None:
     return None
 
 
+def check_layout_joints(layout: str, n_joints: int, joint_types: JointTypes | None) -> None:
+    """Refuse joint types that a shipped layout's joint columns cannot hold: one column per
+    joint, an angle in each (None: nothing to check).
+
+    Raises:
+        ValueError: not one joint type per joint column, or a prismatic joint.
+    """
+    if joint_types is None:
+        return
+    types = [JointType(t) for t in joint_types]
+    if len(types) != n_joints:
+        raise ValueError(f"expected {len(types)} joint columns, one per joint type, got {n_joints} "
+                         f"({layout} layout)")
+    prismatic = [k + 1 for k, t in enumerate(types) if t is JointType.PRISMATIC]
+    if prismatic:
+        raise ValueError(f"the {layout} layout holds revolute joints only (angles), but joint(s) {prismatic} "
+                         f"are prismatic: read the file in the default layout, with a column map")
+
+
 def _require(table: CsvTable, fmt: str) -> None:
     if detect_format(list(table.header)) != fmt:
         raise ValueError(f"{table.source}: line {table.header_line}: expected the {fmt!r} header layout, "
                          f"got {list(table.header)}")
 
 
-def _stack(table: CsvTable, names: tuple[str, ...] | list[str]) -> np.ndarray:
+def _stack(table: CsvTable, names: tuple[str, ...] | list[str]) -> FloatArray:
     """(N, len(names)) floats of the named columns."""
     return np.column_stack([table.numbers(n) for n in names])
 
@@ -121,33 +145,35 @@ def read_ipa_6d(path_or_text: Source) -> MeasurementSet:
     )
 
 
-def _repeated_rows(values: np.ndarray) -> list[int]:
+def _repeated_rows(values: FloatArray) -> list[int]:
     """0-based rows of `values` (N, k) bit-identical to the previous row (a stale reading)."""
     return (np.nonzero(np.all(values[1:] == values[:-1], axis=1))[0] + 1).tolist()
 
 
-def _header_fields(path: str | os.PathLike) -> list[str]:
+def _header_fields(path: str | os.PathLike[str]) -> list[str]:
     """First non-blank line of `path`, split at the delimiter it contains most of (bounded as
     every CSV line is: see `robocal.io.csvtable`)."""
     with open(path, newline="", encoding="utf-8-sig") as handle:
         return read_header_fields(handle, name=str(path))[1]
 
 
-def load_dataset(path: str | os.PathLike, **csv_options) -> MeasurementSet:
+def load_dataset(path: str | os.PathLike[str], **csv_options: Unpack[CsvOptions]) -> MeasurementSet:
     """Load a measurement file, choosing the importer from its header.
 
-    'tracker-grid' and 'ipa-6d' go to their readers; a default-layout file goes to
-    `read_measurements_csv(path, **csv_options)` (units default to mm and deg).
+    'tracker-grid' and 'ipa-6d' go to their readers (which take no options but the
+    `joint_types` they are checked against, see `check_layout_joints`); a default-layout file
+    goes to `read_measurements_csv(path, **csv_options)` (units default to mm and deg).
 
     Raises:
-        ValueError: the header matches none of `KNOWN_LAYOUTS`.
+        ValueError: the header matches none of `KNOWN_LAYOUTS`; joint types a shipped layout
+            cannot hold.
     """
     fields = _header_fields(path)
     fmt = detect_format(fields)
-    if fmt == "tracker-grid":
-        return read_tracker_grid(path)
-    if fmt == "ipa-6d":
-        return read_ipa_6d(path)
+    if fmt in ("tracker-grid", "ipa-6d"):
+        mset = read_tracker_grid(path) if fmt == "tracker-grid" else read_ipa_6d(path)
+        check_layout_joints(fmt, mset.n_joints, csv_options.get("joint_types"))
+        return mset
     if default_columns(fields) is None and "columns" not in csv_options:
         raise ValueError(f"{path}: line 1: unknown layout with header {fields}; "
                          f"known layouts: {'; '.join(KNOWN_LAYOUTS)}")

@@ -7,10 +7,14 @@ import mmap
 import os
 import re
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeAlias
 
 IMAGE_FORMATS = ("PNG", "JPEG", "BMP", "TIFF", "PBM/PGM/PPM")
 _MAX_JPEG_SEGMENTS = 1_000
+#: what the size readers take: a file's bytes, or the file mapped into memory
+_Data: TypeAlias = bytes | mmap.mmap
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,7 @@ def image_format(head: bytes) -> str | None:
     return IMAGE_FORMATS[-1] if _NETPBM.match(head) else None
 
 
-def read_image_header(path: str | os.PathLike) -> ImageHeader | None:
+def read_image_header(path: str | os.PathLike[str]) -> ImageHeader | None:
     """Format and pixel size of an image file from its header, without decoding it.
 
     Returns:
@@ -59,17 +63,19 @@ def read_image_header(path: str | os.PathLike) -> ImageHeader | None:
             return None
         with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
             fmt = image_format(data[:8])
-            size = None if fmt is None else _SIZE_READERS[fmt](data)
+            if fmt is None:
+                return None
+            size = _SIZE_READERS[fmt](data)
     return None if size is None else ImageHeader(fmt, int(size[0]), int(size[1]))
 
 
-def _png_size(data) -> tuple[int, int] | None:  # noqa: ANN001 - bytes or mmap
+def _png_size(data: _Data) -> tuple[int, int] | None:
     if len(data) < 24 or data[12:16] != b"IHDR":  # libpng needs IHDR as the first chunk too
         return None
     return struct.unpack_from(">II", data, 16)
 
 
-def _jpeg_size(data) -> tuple[int, int] | None:  # noqa: ANN001
+def _jpeg_size(data: _Data) -> tuple[int, int] | None:
     """Walk the segments to the first SOFn, skipping stray bytes before a marker as libjpeg does."""
     pos = 2
     for _ in range(_MAX_JPEG_SEGMENTS):
@@ -93,7 +99,7 @@ def _jpeg_size(data) -> tuple[int, int] | None:  # noqa: ANN001
     raise ValueError(f"JPEG header: more than {_MAX_JPEG_SEGMENTS} segments before the frame header")
 
 
-def _bmp_size(data) -> tuple[int, int] | None:  # noqa: ANN001
+def _bmp_size(data: _Data) -> tuple[int, int] | None:
     if len(data) < 26:
         return None
     header_size, = struct.unpack_from("<I", data, 14)
@@ -105,7 +111,7 @@ def _bmp_size(data) -> tuple[int, int] | None:  # noqa: ANN001
     return abs(width), abs(height)
 
 
-def _tiff_size(data) -> tuple[int, int] | None:  # noqa: ANN001
+def _tiff_size(data: _Data) -> tuple[int, int] | None:
     """ImageWidth (256) and ImageLength (257) of the first IFD (the page a decoder reads)."""
     order = "<" if data[:2] == b"II" else ">"
     if len(data) < 8:
@@ -122,14 +128,15 @@ def _tiff_size(data) -> tuple[int, int] | None:  # noqa: ANN001
     return (size[256], size[257]) if len(size) == 2 else None
 
 
-def _netpbm_size(data) -> tuple[int, int] | None:  # noqa: ANN001
+def _netpbm_size(data: _Data) -> tuple[int, int] | None:
     hit = _NETPBM_SIZE.match(data)
     if hit is None:
         return None
     # digits beyond 9 (after leading zeros) are over any limit: no need to convert them
-    fields = [g.lstrip(b"0") or b"0" for g in hit.groups()]
-    return tuple(10**9 if len(g) > 9 else int(g) for g in fields)  # type: ignore[return-value]
+    digits = [g.lstrip(b"0") or b"0" for g in hit.groups()]
+    width, height = (10**9 if len(d) > 9 else int(d) for d in digits)
+    return width, height
 
 
-_SIZE_READERS = {"PNG": _png_size, "JPEG": _jpeg_size, "BMP": _bmp_size, "TIFF": _tiff_size,
-                 IMAGE_FORMATS[-1]: _netpbm_size}
+_SIZE_READERS: dict[str, Callable[[_Data], tuple[int, int] | None]] = {
+    "PNG": _png_size, "JPEG": _jpeg_size, "BMP": _bmp_size, "TIFF": _tiff_size, IMAGE_FORMATS[-1]: _netpbm_size}

@@ -23,8 +23,9 @@ import json
 import math
 import os
 import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -50,23 +51,27 @@ def _number(value: Any, field: str) -> float:
     return float(value)
 
 
-def _typed(value: Any, field: str, kind: type, what: str) -> Any:
-    # str is a Sequence too: a list field holding a string is an error, not a list of letters.
-    if not isinstance(value, kind) or (kind is Sequence and isinstance(value, (str, bytes))):
-        raise ValueError(f"{field}: expected {what}, got {value!r}")
-    return value
+def _expected(what: str, value: Any, field: str) -> ValueError:
+    return ValueError(f"{field}: expected {what}, got {value!r}")
 
 
 def _mapping(value: Any, field: str) -> Mapping[str, Any]:
-    return _typed(value, field, Mapping, "an object")
+    if not isinstance(value, Mapping):
+        raise _expected("an object", value, field)
+    return value
 
 
 def _list(value: Any, field: str) -> list[Any]:
-    return list(_typed(value, field, Sequence, "a list"))
+    # str is a Sequence too: a list field holding a string is an error, not a list of letters.
+    if not isinstance(value, Sequence) or isinstance(value, (str, bytes)):
+        raise _expected("a list", value, field)
+    return list(value)
 
 
 def _string(value: Any, field: str) -> str:
-    return _typed(value, field, str, "a string")
+    if not isinstance(value, str):
+        raise _expected("a string", value, field)
+    return value
 
 
 def _known_keys(obj: Mapping[str, Any], allowed: Sequence[str], field: str) -> None:
@@ -128,7 +133,7 @@ def _link_rows(rows: list[Any], convention: Convention, joints: Sequence[Joint],
         f = f"{field}[{r}]"
         obj = _mapping(row, f)
         if convention is Convention.MCPC:
-            allowed = MCPC_KEYS if r == n else MCPC_KEYS[:2] + MCPC_KEYS[3:5]
+            allowed: tuple[str, ...] = MCPC_KEYS if r == n else MCPC_KEYS[:2] + MCPC_KEYS[3:5]
         else:
             allowed = DH_KEYS if (convention is Convention.MDH and r + 1 in beta_joints) else DH_KEYS[:4]
             if "beta" in obj and "beta" not in allowed:
@@ -245,7 +250,7 @@ def robot_to_dict(robot: Robot, *, length_unit: str = "mm", angle_unit: str = "d
     return out
 
 
-def read_robot_file(path: str | os.PathLike) -> Robot:
+def read_robot_file(path: str | os.PathLike[str]) -> Robot:
     """Read a robot JSON file. Raises ValueError (with the path) on malformed content."""
     path = Path(path)
     try:
@@ -258,7 +263,7 @@ def read_robot_file(path: str | os.PathLike) -> Robot:
         raise ValueError(f"{path}: {exc}") from None
 
 
-def write_robot_file(robot: Robot, path: str | os.PathLike, *, length_unit: str = "mm",
+def write_robot_file(robot: Robot, path: str | os.PathLike[str], *, length_unit: str = "mm",
                      angle_unit: str = "deg") -> None:
     """Write `robot` as a JSON robot file (floats written with full precision)."""
     text = json.dumps(robot_to_dict(robot, length_unit=length_unit, angle_unit=angle_unit), indent=2)
@@ -303,7 +308,7 @@ def _parse_table_text(text: str, columns: Sequence[str]) -> list[dict[str, Any]]
         if len(toks) != len(keys):
             raise ValueError(f"rows[{r}]: expected {len(keys)} columns ({keys}), got {len(toks)}: {toks}")
         row: dict[str, Any] = {}
-        for k, tok in zip(keys, toks):
+        for k, tok in zip(keys, toks, strict=True):
             if k is not None and tok != "-":
                 row[k] = float(tok) if numeric(tok) else tok   # non-numbers are reported below
         rows.append(row)
@@ -353,7 +358,7 @@ def robot_from_dh_table(
             cells = _list(row, f"rows[{r}]")
             if len(cells) != len(columns):
                 raise ValueError(f"rows[{r}]: expected {len(columns)} values ({list(columns)}), got {len(cells)}")
-            row = dict(zip(columns, cells))
+            row = dict(zip(columns, cells, strict=True))
         _known_keys(row, DH_KEYS, f"rows[{r}]")
         parsed.append({k: _number(v, f"rows[{r}].{k}") * (angle if k in ANGLE_KEYS else length)
                        for k, v in row.items()})

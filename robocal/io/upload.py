@@ -24,9 +24,10 @@ from dataclasses import dataclass
 from typing import IO, Any
 
 from robocal.io.csvtable import read_header
-from robocal.io.datasets import detect_format, read_ipa_6d, read_tracker_grid
-from robocal.io.measurements import ColumnMap, measurements_from_json, read_measurements_csv
+from robocal.io.datasets import check_layout_joints, detect_format, read_ipa_6d, read_tracker_grid
+from robocal.io.measurements import ColumnMap, JointTypes, measurements_from_json, read_measurements_csv
 from robocal.measure.sets import MeasurementSet
+from robocal.robot import JointType
 from robocal.units import angle_scale, length_scale
 
 LAYOUTS = ("tracker-grid", "ipa-6d", "default")
@@ -119,7 +120,8 @@ def detect_layout(header_fields: list[str] | tuple[str, ...], *, column_map: boo
 
 def read_upload_csv(text: IO[str], *, columns: ColumnMap | Mapping[str, Any] | None = None,
                     length_unit: str | None = None, angle_unit: str | None = None, joint_unit: str | None = None,
-                    delimiter: str | None = None, decimal: str = ".", format: str = "auto") -> ParsedUpload:
+                    delimiter: str | None = None, decimal: str = ".", format: str = "auto",
+                    joint_types: JointTypes | None = None) -> ParsedUpload:
     """Read an uploaded measurement CSV as the upload form's options say.
 
     Args:
@@ -130,18 +132,23 @@ def read_upload_csv(text: IO[str], *, columns: ColumnMap | Mapping[str, Any] | N
             default layout then reads mm and deg; joints default to angle_unit).
         delimiter: ',', ';', tab, or None to sniff it from the header. decimal: '.' or ','.
         format: one of `FORMATS`; "auto" recognises the shipped datasets' layouts.
+        joint_types: the robot's joint types (`Robot.joint_types`), one per joint column: a
+            prismatic joint's column holds a length, read in the length unit (the shipped
+            layouts hold revolute joints only). None: every joint is revolute.
 
     Returns:
         the `ParsedUpload`.
 
     Raises:
         MeasurementFileError: an unknown unit, a bad column map, a unit contradicting the
-            layout, text that is not UTF-8, or any malformed content (naming line and column).
+            layout, not one joint type per joint column, text that is not UTF-8, or any
+            malformed content (naming line and column).
     """
     source = str(getattr(text, "name", "<stream>"))
     try:
         return _read_csv(text, columns=columns, length_unit=length_unit, angle_unit=angle_unit,
-                         joint_unit=joint_unit, delimiter=delimiter, decimal=decimal, format=format)
+                         joint_unit=joint_unit, delimiter=delimiter, decimal=decimal, format=format,
+                         joint_types=joint_types)
     except UnicodeDecodeError as exc:
         raise MeasurementFileError(f"{source}: not UTF-8 text ({exc.reason}): expected a UTF-8 CSV") from None
     except ValueError as exc:
@@ -150,7 +157,7 @@ def read_upload_csv(text: IO[str], *, columns: ColumnMap | Mapping[str, Any] | N
 
 def _read_csv(text: IO[str], *, columns: ColumnMap | Mapping[str, Any] | None, length_unit: str | None,
               angle_unit: str | None, joint_unit: str | None, delimiter: str | None, decimal: str,
-              format: str) -> ParsedUpload:
+              format: str, joint_types: JointTypes | None) -> ParsedUpload:
     if format not in FORMATS:
         raise ValueError(f"format: expected one of {list(FORMATS)}, got {format!r}")
     check_units(length_unit=length_unit, angle_unit=angle_unit, joint_unit=joint_unit)
@@ -170,12 +177,13 @@ def _read_csv(text: IO[str], *, columns: ColumnMap | Mapping[str, Any] | None, l
     if layout in LAYOUT_UNITS:
         check_layout_units(layout, length_unit=length_unit, angle_unit=angle_unit, joint_unit=joint_unit)
         mset = (read_tracker_grid if layout == "tracker-grid" else read_ipa_6d)(text)
+        check_layout_joints(layout, mset.n_joints, joint_types)
         units, generated = dict(LAYOUT_UNITS[layout]), layout == "ipa-6d"
         delimiter, decimal = LAYOUT_SEPARATORS[layout]
     else:
         mset = read_measurements_csv(text, columns=cmap, length_unit=length_unit or "mm",
                                      angle_unit=angle_unit or "deg", joint_unit=joint_unit,
-                                     delimiter=delimiter, decimal=decimal)
+                                     delimiter=delimiter, decimal=decimal, joint_types=joint_types)
         units, generated = dict(mset.meta["units"]), mset.meta["columns"]["id"] is None
     text.seek(0)
     header = read_header(text, delimiter=delimiter, decimal=decimal)   # what the reader split it with
@@ -194,21 +202,29 @@ def _header_or_none(text: IO[str], delimiter: str | None, decimal: str) -> tuple
         return None
 
 
-def read_upload_json(payload: Mapping[str, Any]) -> ParsedUpload:
+def read_upload_json(payload: Mapping[str, Any], *, joint_types: JointTypes | None = None) -> ParsedUpload:
     """Read a robocal JSON payload `{"units": {...}, "poses": [...]}` (see
     `robocal.io.measurements.measurements_from_json`).
 
+    Args:
+        payload: the parsed JSON.
+        joint_types: the robot's joint types (`Robot.joint_types`), one per value of `q`: a
+            prismatic joint's value is a length, in the payload's length unit. None: every
+            joint is revolute.
+
     Raises:
-        MeasurementFileError: bad structure, unknown units or keys, or a bad field (naming
-            the pose index, its id and the field).
+        MeasurementFileError: bad structure, unknown units or keys, a bad field, or not one
+            joint type per joint (naming the pose index, its id and the field).
     """
     try:
-        mset = measurements_from_json(payload)
+        mset = measurements_from_json(payload, joint_types=joint_types)
     except (ValueError, TypeError) as exc:
         raise MeasurementFileError(str(exc)) from None
     generated = not any(isinstance(p, Mapping) and "id" in p for p in payload["poses"])
     units = dict(payload["units"])
+    prismatic = _prismatic_joints(mset)
     description = (f"robocal JSON: positions in {units['length']}, joints and rotation_rxyz in {units['angle']}"
+                   + (f" (prismatic joints {', '.join(prismatic)} in {units['length']})" if prismatic else "")
                    + ("; no pose ids: they are generated" if generated else "; pose ids from the poses' 'id'"))
     return ParsedUpload(measurements=mset, layout=JSON_LAYOUT, description=description, units=units,
                         ids_generated=generated, delimiter=None, decimal=None, header=())
@@ -226,8 +242,10 @@ def describe_layout(layout: str, mset: MeasurementSet, units: Mapping[str, str],
                 f"in mm, measurement_rx… in deg, intrinsic Euler XYZ); joints in rad; the commanded Goal pose is not "
                 f"used; pose ids are generated (the Timestamp column repeats)")
     cols = mset.meta["columns"]
+    prismatic = _prismatic_joints(mset)
+    lengths = f" (prismatic {', '.join(prismatic)} in {units['length']})" if prismatic else ""
     parts = [("default layout" + how) if recognised else "column map",
-             f"joints {_names(cols['q'], numbered=recognised)} in {units['joint']}",
+             f"joints {_names(cols['q'], numbered=recognised)} in {units['joint']}{lengths}",
              f"position = ({cols['x']}, {cols['y']}, {cols['z']}) in {units['length']}"]
     if cols["rx"] is not None:
         parts.append(f"orientation = ({cols['rx']}, {cols['ry']}, {cols['rz']}) in {units['angle']}, "
@@ -235,6 +253,15 @@ def describe_layout(layout: str, mset: MeasurementSet, units: Mapping[str, str],
     parts += [f"{field} from {cols[field]!r}" for field in ("weight", "cycle", "target") if cols[field] is not None]
     parts.append("no id column: pose ids are generated" if cols["id"] is None else f"pose ids from {cols['id']!r}")
     return parts[0] + ": " + "; ".join(parts[1:])
+
+
+def _prismatic_joints(mset: MeasurementSet) -> list[str]:
+    """Names of the joints the set was read as prismatic with: their columns (JSON: q1, q2 …)."""
+    types = mset.meta.get("joint_types")
+    if types is None:   # read without joint types: all revolute
+        return []
+    columns = mset.meta["columns"]["q"] if "columns" in mset.meta else [f"q{k + 1}" for k in range(len(types))]
+    return [str(c) for c, t in zip(columns, types, strict=True) if JointType(t) is JointType.PRISMATIC]
 
 
 def _names(names: list[str] | tuple[str, ...], numbered: bool = True) -> str:

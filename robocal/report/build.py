@@ -60,16 +60,22 @@ def run_result(nominal: Robot, ident: MeasurementSet, valid: MeasurementSet | No
     Raises:
         ValueError: what `run_scheme` refuses. Cancelled: the callback asked to stop.
     """
-    staged: ProgressCallback | None = None
-    if callback is not None:
-        lo, hi = SOLVE_PROGRESS
-        staged = lambda f, m: callback(lo + (hi - lo) * f, m)  # noqa: E731
+    staged = None if callback is None else _in_stage(callback, *SOLVE_PROGRESS)
     model, res = run_scheme(nominal, ident, scheme, parameters=parameters, loss=loss, noise_mm=noise_mm,
                             callback=staged)
     if callback is not None and callback(VALIDATE_PROGRESS, "validating") is False:
         raise Cancelled("identification cancelled")
     result = _assemble(nominal, scheme, model, res, valid)
     return RunResult.from_dict(result.as_dict())
+
+
+def _in_stage(callback: ProgressCallback, lo: float, hi: float) -> ProgressCallback:
+    """`callback` for a stage that covers the fractions [lo, hi] of the whole run's progress."""
+
+    def staged(fraction: float, message: str) -> bool | None:
+        return callback(lo + (hi - lo) * fraction, message)
+
+    return staged
 
 
 def _assemble(nominal: Robot, scheme: str, model: Robot, res: IdentificationResult,

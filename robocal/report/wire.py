@@ -188,4 +188,4 @@ class RunResultDict(TypedDict):
 
 for _typed in (ParameterRowDict, CombinationDict, IndicesDict, IdentifiabilityReportDict, FitDict, StatsDict,
                ValidationDict, RunResultDict):
-    setattr(_typed, "__pydantic_config__", {"use_attribute_docstrings": True})  # noqa: B010 - plain data
+    setattr(_typed, "__pydantic_config__", {"use_attribute_docstrings": True})  # noqa: B010 — the type checker knows no such TypedDict attribute

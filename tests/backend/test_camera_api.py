@@ -18,6 +18,10 @@ import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
+from robocal.experiments import camera as experiment
+from robocal.geometry import invert_transform, make_transform
+from robocal.kinematics import forward_kinematics
+from robocal.measure.camera import CameraIntrinsics, Renderer, import_campaign, write_campaign
 from robocal_workbench.backend.errors import Conflict
 from robocal_workbench.backend.main import create_app
 from robocal_workbench.backend.models import JobStatus
@@ -25,10 +29,6 @@ from robocal_workbench.backend.services.camera_import import execute_import
 from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal_workbench.backend.worker import queue
 from robocal_workbench.backend.worker.tasks import JobContext
-from robocal.experiments import camera as experiment
-from robocal.geometry import invert_transform, make_transform
-from robocal.kinematics import forward_kinematics
-from robocal.measure.camera import CameraIntrinsics, Renderer, import_campaign, write_campaign
 from tests.backend.conftest import make_settings, stored_state, wait_for_job
 
 CAMERA = CameraIntrinsics(fx=700.0, fy=700.0, cx=324.3, cy=237.1, width=640, height=480,
@@ -230,7 +230,7 @@ def test_calibration_views_give_the_intrinsics(client, files):
     reports = run_here(c, job_id)
     assert not (c.app.state.settings.data_dir / "jobs" / str(job_id)).exists()
     # progress per calibration view and per image, never backwards
-    fractions, messages = zip(*reports)
+    fractions, messages = zip(*reports, strict=True)
     assert list(fractions) == sorted(fractions) and fractions[-1] < 1.0
     assert sum("calibration view" in m for m in messages) == 7
     assert sum("looking for the board in image" in m for m in messages) == N_BOARD + 1   # not the corrupt one

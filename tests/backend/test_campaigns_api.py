@@ -15,9 +15,6 @@ from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 from sqlalchemy import func, select
 
-from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import CampaignRow, JobRow, MeasurementRow
-from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal.io.datasets import bundled_dataset_path, load_dataset
 from robocal.io.measurements import measurements_to_json, write_measurements_csv
 from robocal.io.robot_file import robot_to_dict
@@ -26,6 +23,9 @@ from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import measure_exact, sample_joints
 from robocal.report import run_result
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, JobRow, MeasurementRow
+from robocal_workbench.backend.services.campaigns import load_measurements
 from tests.backend.conftest import make_settings, wait_for_job
 
 UR5 = load_robot("ur5")
@@ -206,7 +206,7 @@ BAD_UPLOADS = {
     "wrong joint count": (lambda L: "\n".join([L[0].replace("q6,", "q6,q7,")] +
                                               [r.replace(",", ",0.0,", 1) for r in L[1:]]).replace(
                                                   "id,0.0,", "id,"), {},
-                          f"bad.csv: expected 6 joint columns for robot {UR5_NAME!r}, got 7"),
+                          "bad.csv: line 1: expected 6 joint columns, one per joint type, got 7"),
     "unknown length unit": (lambda L: "\n".join(L), {"length_unit": "furlong"},
                             "length_unit: unknown length unit 'furlong'"),
     "unknown joint unit": (lambda L: "\n".join(L), {"joint_unit": "grad"}, "joint_unit: unknown angle unit 'grad'"),
@@ -278,7 +278,7 @@ def test_orientation_must_match_the_stored_poses(client):
     ({"units": {"length": "mm"}, "poses": []}, "expected 'units' like"),
     ({"units": {"length": "mm", "angle": "deg"}, "poses": [{"id": "a", "q": [0] * 6}]}, "field 'position': missing"),
     ({"units": {"length": "mm", "angle": "deg"}, "poses": [{"id": "a", "q": [0] * 7, "position": [1, 2, 3]}]},
-     f"expected 6 joint columns for robot {UR5_NAME!r}, got 7"),
+     "pose 0 (id 'a'): field 'q': expected 6 joints, one per joint type, got 7"),
     ({"units": {"length": "yard", "angle": "deg"}, "poses": [{"q": [0] * 6, "position": [1, 2, 3]}]},
      "unknown length unit 'yard'"),
 ])
@@ -371,7 +371,8 @@ def test_iso9283_on_cycle_data(client):
     q = np.repeat(q_points, 4, axis=0)
     target, cycle = np.repeat(np.arange(5), 4), np.tile(np.arange(4), 5)
     p = forward_kinematics(UR5, q)[:, :3, 3] + [1000.0, -200.0, 30.0] + rng.normal(0, 0.01, (20, 3))
-    data = MeasurementSet(q=q, position=p, ids=[f"t{t}c{c}" for t, c in zip(target, cycle)], cycle=cycle, target=target)
+    data = MeasurementSet(q=q, position=p, ids=[f"t{t}c{c}" for t, c in zip(target, cycle, strict=True)],
+                          cycle=cycle, target=target)
     assert upload(client, cid, csv_text(data)).status_code == 201
     r = client.get(f"/api/campaigns/{cid}/iso9283")
     assert r.status_code == 200, r.text
@@ -427,7 +428,8 @@ def test_iso9283_accuracy_needs_the_registered_frames(client):
     q = np.repeat(q_points, 4, axis=0)
     target, cycle = np.repeat(np.arange(5), 4), np.tile(np.arange(4), 5)
     p = forward_kinematics(true, q)[:, :3, 3] + rng.normal(0, 0.01, (20, 3))
-    data = MeasurementSet(q=q, position=p, ids=[f"t{t}c{c}" for t, c in zip(target, cycle)], cycle=cycle, target=target)
+    data = MeasurementSet(q=q, position=p, ids=[f"t{t}c{c}" for t, c in zip(target, cycle, strict=True)],
+                          cycle=cycle, target=target)
     assert upload(client, cid, csv_text(data)).status_code == 201
     robot_id = client.get(f"/api/campaigns/{cid}").json()["robot_id"]
     frames = {n: true.value(n) for n in UR5.frame_parameter_names()}

@@ -17,7 +17,7 @@ from tests.backend.conftest import make_settings
 def test_a_write_that_waits_out_the_busy_timeout_is_a_503(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     pragmas = db._sqlite_pragmas
 
-    def short_wait(dbapi_connection, record) -> None:  # noqa: ANN001 — the DBAPI connect hook's signature
+    def short_wait(dbapi_connection, record) -> None:
         pragmas(dbapi_connection, record)
         dbapi_connection.execute("PRAGMA busy_timeout=200")
 

@@ -109,7 +109,7 @@ def test_dockerfile_runs_the_service_as_a_non_root_user_with_data_in_a_volume() 
 
 def test_compose_file_declares_the_deployment() -> None:
     doc = yaml.safe_load(COMPOSE.read_text())
-    (name, svc), = doc["services"].items()
+    (_name, svc), = doc["services"].items()
     assert svc["build"]["dockerfile"] == "docker/Dockerfile" and svc["build"]["context"] == ".."
     assert svc["restart"] == "unless-stopped"
     assert svc["ports"] == ["127.0.0.1:8000:8000", "127.0.0.1:8080:8080"], "published on loopback only"
@@ -210,8 +210,8 @@ def test_dockerfile_install_and_start_steps_in_a_clean_venv(tmp_path: Path) -> N
 
     # installed, not linked to the source: the copy can go, the package files must be inside the venv
     shutil.rmtree(context)
-    where = subprocess.run([str(py), "-c", "import importlib.util as u, robocal_workbench.backend.core.db as d, robocal; "
-                            "print(d.MIGRATIONS_DIR); print(robocal.__file__); "
+    where = subprocess.run([str(py), "-c", "import importlib.util as u, robocal_workbench.backend.core.db as d, "
+                            "robocal; print(d.MIGRATIONS_DIR); print(robocal.__file__); "
                             "print(sum(u.find_spec(n) is not None for n in ('backend', 'frontend', 'migrations')))"],
                            cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, timeout=60)
     assert where.returncode == 0, where.stderr

@@ -21,14 +21,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from robocal.measure.camera import CameraIntrinsics
+from robocal.measure.virtual import measure_exact, sample_joints
+from robocal.report import run_result
 from robocal_workbench.backend.main import create_app
 from robocal_workbench.backend.models import CampaignRow, JobRow, JobStatus, RunRow
 from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal_workbench.backend.services.robots import load_robot_model
 from robocal_workbench.backend.worker import queue
-from robocal.measure.camera import CameraIntrinsics
-from robocal.measure.virtual import measure_exact, sample_joints
-from robocal.report import run_result
 from tests.backend.conftest import make_settings, stored_state
 
 CAMERA = CameraIntrinsics(fx=700.0, fy=700.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -221,8 +221,8 @@ def upload_csv(client, campaign_id: int, text: str):
     pytest.param(HEADER + ROW + "x" * (8 * MB) + "\n", ("line 3", "longer than"),
                  id="8 MB data line without delimiters"),
     pytest.param(HEADER + "p1," + "1" * (5 * MB) + ",0,0,0,0,0,0,0,0\n", ("line 2", "longer than"), id="5 MB cell"),
-    pytest.param(HEADER + 'p1,"' + "1\n" * (5 * MB // 2) + '",0,0,0,0,0,0,0,0\n', ("line 2", "quoted cell is not closed"),
-                 id="5 MB quoted cell over 2.5 M lines"),
+    pytest.param(HEADER + 'p1,"' + "1\n" * (5 * MB // 2) + '",0,0,0,0,0,0,0,0\n',
+                 ("line 2", "quoted cell is not closed"), id="5 MB quoted cell over 2.5 M lines"),
 ])
 def test_measurement_csv_lines_and_cells_are_bounded(client, text, words):
     cid = new_campaign(client, "ur5", "laser_tracker")
@@ -268,8 +268,8 @@ TARGETS = "id,x,y,z,rx,ry,rz\n"
     pytest.param(TARGETS + "A,400,100,500\r,0,0,0\n", ("line 2", "expected 7 columns", "got 4"),
                  id="bare CR in an unquoted field"),
     pytest.param(TARGETS + "A" * (8 * MB) + "\n", ("line 2", "longer than"), id="8 MB line"),
-    pytest.param(TARGETS + '"' + "A\n" * (5 * MB // 2) + '",400,100,500,0,0,0\n', ("line 2", "quoted cell is not closed"),
-                 id="5 MB quoted cell over 2.5 M lines"),
+    pytest.param(TARGETS + '"' + "A\n" * (5 * MB // 2) + '",400,100,500,0,0,0\n',
+                 ("line 2", "quoted cell is not closed"), id="5 MB quoted cell over 2.5 M lines"),
 ])
 def test_compensated_targets_csv_is_bounded(client, succeeded_run, text, words):
     before = state(client)
@@ -292,7 +292,8 @@ def pose_body(q0: str = "0", id_json: str = '"p0"') -> str:
 @pytest.mark.parametrize("body, words", [
     pytest.param("[" * 100_000, ("JSON body", "line 1, column 65", "deeper than 64"), id="[ x 100 000"),
     pytest.param(pose_body(q0='{"a":' * 100_000), ("JSON body", "deeper than 64"), id="{ x 100 000 inside a pose"),
-    pytest.param(pose_body(q0="7" * 5000), ("JSON body", "line 1, column 74", "5000 digits"), id="a 5000-digit integer"),
+    pytest.param(pose_body(q0="7" * 5000), ("JSON body", "line 1, column 74", "5000 digits"),
+                 id="a 5000-digit integer"),
     pytest.param(pose_body(q0="7" * 400), ("JSON body", "400 digits"), id="a 400-digit integer (no float holds it)"),
 ])
 def test_json_body_nesting_and_integers_are_bounded(client, body, words):

@@ -119,10 +119,9 @@ def test_foreign_keys_are_enforced(tmp_path: Path) -> None:
     migrate(url)
     engine = make_engine(url)
     try:
-        with pytest.raises(IntegrityError, match="FOREIGN KEY"):
-            with engine.begin() as conn:
-                conn.execute(text("INSERT INTO measurements (campaign_id, seq, pose_id, q, x, y, z) "
-                                  "VALUES (12345, 0, 'p0', '[0,0,0,0,0,0]', 0, 0, 0)"))
+        with pytest.raises(IntegrityError, match="FOREIGN KEY"), engine.begin() as conn:
+            conn.execute(text("INSERT INTO measurements (campaign_id, seq, pose_id, q, x, y, z) "
+                              "VALUES (12345, 0, 'p0', '[0,0,0,0,0,0]', 0, 0, 0)"))
         with engine.connect() as conn:
             assert conn.execute(text("SELECT count(*) FROM measurements")).scalar() == 0
     finally:

@@ -139,7 +139,7 @@ def test_static_directory_is_flat_js_and_css() -> None:
         p.name for p in _static_files()}
 
 
-def test_pages_work_behind_a_path_prefix(settings) -> None:  # noqa: ANN001
+def test_pages_work_behind_a_path_prefix(settings) -> None:
     """Behind a reverse proxy at /robocal, assets and API calls carry the prefix."""
     with TestClient(create_app(settings), root_path="/robocal") as c:
         html = c.get("/runs/1").text

@@ -44,7 +44,7 @@ def campaign(client: TestClient) -> tuple[TestClient, int, int]:
 
 @pytest.mark.parametrize("host", ["evil.example", "evil.example:8000", "127.0.0.1.evil.example", "", "[::2]:80"])
 def test_an_unknown_host_is_refused_for_reads_and_writes(campaign, host: str) -> None:
-    c, rid, cid = campaign
+    c, _rid, cid = campaign
     before = counts(c)
     for method, url in (("GET", "/api/robots"), ("GET", f"/api/campaigns/{cid}/measurements"), ("GET", "/"),
                         ("POST", f"/api/campaigns/{cid}/close"), ("GET", "/openapi.json")):
@@ -97,7 +97,8 @@ def test_cross_site_writes_are_refused_without_a_token(campaign, headers: dict[s
                ("POST", f"/api/campaigns/{cid}/close", {}),
                ("POST", f"/api/jobs/{job}/cancel", {}),
                ("POST", "/api/robots", {"json": {"builtin": "rs010n"}}),
-               ("PUT", f"/api/robots/{rid}", {"json": {"robot_file": c.get(f"/api/robots/{rid}").json()["robot_file"]}})]
+               ("PUT", f"/api/robots/{rid}",
+                {"json": {"robot_file": c.get(f"/api/robots/{rid}").json()["robot_file"]}})]
     for method, url, kwargs in attacks:
         r = c.request(method, url, headers=headers, **kwargs)
         assert r.status_code == 403, (method, url, r.text)
@@ -108,7 +109,7 @@ def test_cross_site_writes_are_refused_without_a_token(campaign, headers: dict[s
 
 
 def test_same_origin_and_script_writes_pass(campaign) -> None:
-    c, rid, cid = campaign
+    c, rid, _cid = campaign
     for headers in ({"Origin": "http://testserver"}, {"Sec-Fetch-Site": "same-origin"}, {"Sec-Fetch-Site": "none"}, {}):
         r = c.post("/api/campaigns", json={"name": "ok", "robot_id": rid, "instrument": "camera"}, headers=headers)
         assert r.status_code == 201, (headers, r.text)
@@ -125,8 +126,8 @@ def test_cross_site_writes_are_refused_with_the_token_too(token_client: TestClie
 
 # --- the token header ------------------------------------------------------------------------
 
-@pytest.mark.parametrize("value", ["Bearer s3crét".encode("utf-8"), "Bearer s3crét".encode("latin-1"),
-                                   b"Bearer \xff\xfe", "Bearer 秘密".encode("utf-8"), b"\xc3\xa9 s3cret"])
+@pytest.mark.parametrize("value", ["Bearer s3crét".encode(), "Bearer s3crét".encode("latin-1"),
+                                   b"Bearer \xff\xfe", "Bearer 秘密".encode(), b"\xc3\xa9 s3cret"])
 def test_a_non_ascii_authorization_is_a_401(token_client: TestClient, value: bytes) -> None:
     r = token_client.post("/api/robots", json={"builtin": "ur5"}, headers={"Authorization": value})
     assert r.status_code == 401, r.text
@@ -141,8 +142,9 @@ def _operations(app) -> list[tuple[str, str, list[str], list[str]]]:
     for path, ops in app.openapi()["paths"].items():
         for method, op in ops.items():
             params = op.get("parameters", [])
-            ids_in = lambda where: [p["name"] for p in params if p["in"] == where and p["name"].endswith("_id")]  # noqa: E731
-            out.append((method.upper(), path, ids_in("path"), ids_in("query")))
+            ids_in = {where: [p["name"] for p in params if p["in"] == where and p["name"].endswith("_id")]
+                      for where in ("path", "query")}
+            out.append((method.upper(), path, ids_in["path"], ids_in["query"]))
     return out
 
 
@@ -153,7 +155,7 @@ def test_ids_past_bigint_are_a_422_everywhere(campaign, big: int) -> None:
     tried = 0
     for method, path, in_path, in_query in _operations(c.app):
         for name in in_path:
-            url = re.sub(r"\{([^}]+)\}", lambda m: str(big if m.group(1) == name else cid), path)
+            url = re.sub(r"\{([^}]+)\}", lambda m, name=name: str(big if m.group(1) == name else cid), path)
             r = c.request(method, url, json={})
             assert r.status_code == 422, (method, url, r.status_code, r.text)
             assert name in r.json()["detail"]
@@ -182,7 +184,7 @@ def test_ids_past_bigint_are_a_422_everywhere(campaign, big: int) -> None:
 
 @pytest.mark.parametrize("given", [True, False, "1", 1.0, None, [1], {"id": 1}])
 def test_body_ids_must_be_json_integers(campaign, given) -> None:
-    c, rid, cid = campaign
+    c, rid, _cid = campaign
     before = counts(c)
     r = c.post("/api/campaigns", json={"name": "x", "robot_id": given, "instrument": "camera"})
     assert r.status_code == 422, (given, r.text)

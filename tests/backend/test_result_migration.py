@@ -17,11 +17,6 @@ from alembic.config import Config
 from fastapi.testclient import TestClient
 from sqlalchemy import text
 
-from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, utcnow
-from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import CampaignRow, CampaignStatus, JobRow, JobStatus, RobotRow, RunRow
-from robocal_workbench.backend.models import Instrument as InstrumentKind
-from robocal_workbench.backend.schemas.runs import ResultSummary
 from robocal.compensate import controller_table
 from robocal.geometry import wrap_angle
 from robocal.io.robot_file import robot_from_dict, robot_to_dict
@@ -31,6 +26,11 @@ from robocal.metrics import common_histograms, error_stats
 from robocal.plan import sample_regular_joints
 from robocal.report import RunResult, prediction_errors, run_result
 from robocal.schemes import run_scheme
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, utcnow
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, CampaignStatus, JobRow, JobStatus, RobotRow, RunRow
+from robocal_workbench.backend.models import Instrument as InstrumentKind
+from robocal_workbench.backend.schemas.runs import ResultSummary
 
 from .conftest import make_settings
 

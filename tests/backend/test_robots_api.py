@@ -9,10 +9,10 @@ import pytest
 from numpy.testing import assert_allclose
 from sqlalchemy import func, select
 
-from robocal_workbench.backend.models import CampaignRow, RobotRow
-from robocal_workbench.backend.services.robots import load_robot_model, lock_robot
 from robocal.io.robot_file import robot_to_dict
 from robocal.library import builtin_robot_names, load_robot
+from robocal_workbench.backend.models import CampaignRow, RobotRow
+from robocal_workbench.backend.services.robots import load_robot_model, lock_robot
 
 DEG = np.pi / 180.0
 
@@ -63,7 +63,7 @@ def test_create_from_robot_file_in_other_units_is_normalised(client):
     body = r.json()
     assert body["robot_file"]["units"] == {"length": "mm", "angle": "deg"} and body["source"] == "robot_file"
     p = params(body)
-    for name, quantity, value in zip(nominal.param_names, nominal.param_quantities, nominal.params):
+    for name, quantity, value in zip(nominal.param_names, nominal.param_quantities, nominal.params, strict=True):
         expected = value / DEG if quantity == "angle" else value
         assert p[name][1] == ("deg" if quantity == "angle" else "mm")
         assert_allclose(p[name][0], expected, atol=1e-9, err_msg=name)

@@ -23,11 +23,18 @@ from robocal.measure.virtual import Instrument, measure, simulate_campaign
 from robocal.plan import sample_regular_joints
 from robocal.report import RunResult, prediction_errors, run_result
 from robocal.schemes import run_scheme
-
 from robocal_workbench.backend.core.db import utcnow
 from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import (CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobRow, JobStatus,
-                            MeasurementRow, RobotRow, RunRow)
+from robocal_workbench.backend.models import (
+    CampaignRow,
+    CampaignStatus,
+    JobRow,
+    JobStatus,
+    MeasurementRow,
+    RobotRow,
+    RunRow,
+)
+from robocal_workbench.backend.models import Instrument as InstrumentKind
 from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal_workbench.backend.worker import queue
 from robocal_workbench.backend.worker.tasks import JobContext
@@ -73,8 +80,11 @@ def add_campaign(factory, robot_id: int, data: MeasurementSet | None, name: str 
         return row.id
 
 
+SIGMA = (0.5, math.radians(0.03))   # tracker noise: mm, rad
+
+
 def simulated(robot: robocal.Robot, n_ident: int, n_valid: int, seed: int = 0,
-              sigma=(0.5, math.radians(0.03))) -> tuple[MeasurementSet, MeasurementSet]:
+              sigma=SIGMA) -> tuple[MeasurementSet, MeasurementSet]:
     true, ident = simulate_campaign(robot, n_poses=n_ident, rng=seed, sigma=sigma, instrument=TRACKER)
     rng = np.random.default_rng(seed + 1000)
     valid = measure(true, sample_regular_joints(robot, n_valid, rng), TRACKER, rng,

@@ -25,14 +25,13 @@ from alembic.config import Config
 from fastapi.testclient import TestClient
 from sqlalchemy import event, insert, select, text
 
-from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine
-from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import CampaignRow, MeasurementRow, RunRow
-from robocal_workbench.backend.schemas.runs import ResultSummary
 from robocal.io.measurements import measurements_to_json, write_measurements_csv
 from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import measure_exact, sample_joints
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine
+from robocal_workbench.backend.main import create_app
+from robocal_workbench.backend.models import CampaignRow, MeasurementRow, RunRow
 
 from .conftest import make_settings
 from .test_runs_api import add_campaign, add_robot, nominal_robot, post_run, run_in_process, simulated
@@ -62,7 +61,7 @@ def statements(client: TestClient) -> Iterator[list[tuple[str, object]]]:
     """Every SQL statement (and its parameters) the app's engine runs inside the block."""
     seen: list[tuple[str, object]] = []
 
-    def record(_conn, _cursor, statement, parameters, _context, _many) -> None:  # noqa: ANN001
+    def record(_conn, _cursor, statement, parameters, _context, _many) -> None:
         seen.append((statement, parameters))
 
     engine = client.app.state.engine
@@ -115,7 +114,7 @@ def test_parallel_uploads_number_the_poses_without_gaps_or_duplicates(tmp_path: 
             t.start()
         for t in threads:
             t.join(120)
-        assert {k: code for k, (code, _) in answers.items()} == {k: 201 for k in range(N_UPLOADS)}, answers
+        assert {k: code for k, (code, _) in answers.items()} == dict.fromkeys(range(N_UPLOADS), 201), answers
         assert all(body["added"] == POSES_PER_UPLOAD for _, body in answers.values())
 
         rows = stored(main, cid)
@@ -209,7 +208,7 @@ def test_offset_pages_stay_right_where_seq_has_gaps(client: TestClient) -> None:
     """Sequence numbers with gaps (rows replaced by a later camera import, say): offset k is
     still the k-th pose in seq order."""
     cid = new_campaign(client)
-    seqs = [*range(0, 10), *range(25, 40), *range(100, 105)]
+    seqs = [*range(10), *range(25, 40), *range(100, 105)]
     with client.app.state.session_factory() as s:
         s.execute(insert(MeasurementRow), [{"campaign_id": cid, "seq": q, "pose_id": f"g{q}", "q": [0.1] * 6,
                                             "x": 1.0, "y": 2.0, "z": 3.0} for q in seqs])

@@ -20,9 +20,9 @@ import socket
 import sqlite3
 import subprocess
 import time
-from contextlib import contextmanager
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Iterator
 
 import httpx
 import numpy as np
@@ -64,9 +64,9 @@ class Proc:
 
     def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
         self.log = log
-        self._out = open(log, "ab")
-        self.popen = subprocess.Popen(robocal_command() + args, env=env, cwd=log.parent, stdout=self._out,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
+        with open(log, "ab") as out:   # the process writes to its own copy of the descriptor
+            self.popen = subprocess.Popen(robocal_command() + args, env=env, cwd=log.parent, stdout=out,
+                                          stderr=subprocess.STDOUT, start_new_session=True)
         self.pgid = self.popen.pid  # start_new_session: the group id is the leader's pid
 
     def output(self) -> str:
@@ -93,15 +93,12 @@ class Proc:
 
     def kill_group(self) -> None:
         """SIGKILL every process of the group (server and solver processes) and reap the leader."""
-        try:
+        with suppress(ProcessLookupError):
             os.killpg(self.pgid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         self.popen.wait(30)
         deadline = time.monotonic() + 10
         while self.group_alive() and time.monotonic() < deadline:
             time.sleep(0.05)
-        self._out.close()
 
 
 class Server(Proc):
@@ -137,7 +134,8 @@ def running_server(data_dir: Path, log: Path, **kw) -> Iterator[Server]:
 
 
 def _check(r: httpx.Response, status: int) -> dict:
-    assert r.status_code == status, f"{r.request.method} {r.request.url}: expected {status}, got {r.status_code}: {r.text}"
+    assert r.status_code == status, (f"{r.request.method} {r.request.url}: expected {status}, "
+                                     f"got {r.status_code}: {r.text}")
     return r.json()
 
 
@@ -388,42 +386,42 @@ def test_sigkill_during_a_solve_is_recovered_after_restart(tmp_path: Path) -> No
 
 def test_serve_without_workers_and_a_separate_worker_process(tmp_path: Path) -> None:
     data_dir = tmp_path / "data"
-    with running_server(data_dir, tmp_path / "server.log", args=("--workers", "0")) as server:
-        with httpx.Client(base_url=server.url, timeout=30) as client:
-            robot_id, campaign_id = _create_ur5_campaign(client, "UR5 grid")
-            _upload(client, campaign_id, UR5_CSV)
-            started = _check(client.post("/api/runs", json={"robot_id": robot_id, "campaign_id": campaign_id,
-                                                            "scheme": "d10"}), 202)
-            job_id = started["job"]["id"]
-            time.sleep(1.5)
-            assert _check(client.get(f"/api/jobs/{job_id}"), 200)["status"] == "queued"  # no solver yet
-            worker = Proc(["worker", "--processes", "1"], _env(data_dir), tmp_path / "worker.log")
-            try:
-                job, _ = _wait_for_job(client, job_id, timeout=120)
-                assert job["status"] == "succeeded", (job, worker.output()[-3000:])
-                run = _check(client.get(f"/api/runs/{started['run']['id']}"), 200)
-                assert run["result"]["validation"]["after"]["rms"] < 0.5 * run["result"]["validation"]["before"]["rms"]
-                code = worker.terminate(timeout=30)
-            finally:
-                if worker.alive():
-                    worker.kill_group()
+    with (running_server(data_dir, tmp_path / "server.log", args=("--workers", "0")) as server,
+          httpx.Client(base_url=server.url, timeout=30) as client):
+        robot_id, campaign_id = _create_ur5_campaign(client, "UR5 grid")
+        _upload(client, campaign_id, UR5_CSV)
+        started = _check(client.post("/api/runs", json={"robot_id": robot_id, "campaign_id": campaign_id,
+                                                        "scheme": "d10"}), 202)
+        job_id = started["job"]["id"]
+        time.sleep(1.5)
+        assert _check(client.get(f"/api/jobs/{job_id}"), 200)["status"] == "queued"  # no solver yet
+        worker = Proc(["worker", "--processes", "1"], _env(data_dir), tmp_path / "worker.log")
+        try:
+            job, _ = _wait_for_job(client, job_id, timeout=120)
+            assert job["status"] == "succeeded", (job, worker.output()[-3000:])
+            run = _check(client.get(f"/api/runs/{started['run']['id']}"), 200)
+            assert run["result"]["validation"]["after"]["rms"] < 0.5 * run["result"]["validation"]["before"]["rms"]
+            code = worker.terminate(timeout=30)
+        finally:
+            if worker.alive():
+                worker.kill_group()
     assert code == 0, worker.output()[-3000:]
     assert "SIGTERM received" in worker.output() and "Traceback" not in worker.output()
 
 
 def test_writes_need_the_token_over_http(tmp_path: Path) -> None:
-    with running_server(tmp_path / "data", tmp_path / "server.log", args=("--workers", "0"),
-                        ROBOCAL_API_TOKEN="tr4cker-s3cret") as server:
-        with httpx.Client(base_url=server.url, timeout=30) as client:
-            body = {"builtin": "ur5", "tool": TOOL}
-            assert client.post("/api/robots", json=body).status_code == 401
-            assert client.post("/api/robots", json=body, headers={"Authorization": "Bearer wrong"}).status_code == 401
-            assert client.get("/api/robots").json()["count"] == 0  # refused writes stored nothing
-            auth = {"Authorization": "Bearer tr4cker-s3cret"}
-            _, campaign_id = _create_ur5_campaign(client, "with token", headers=auth)
-            with open(UR5_CSV, "rb") as fh:
-                r = client.post(f"/api/campaigns/{campaign_id}/measurements",
-                                files={"file": (UR5_CSV.name, fh, "text/csv")})
-            assert r.status_code == 401
-            assert _upload(client, campaign_id, UR5_CSV, headers=auth)["added"] == 1000
-            assert client.get(f"/api/campaigns/{campaign_id}").json()["n_poses"] == 1000  # reads need no token
+    with (running_server(tmp_path / "data", tmp_path / "server.log", args=("--workers", "0"),
+                         ROBOCAL_API_TOKEN="tr4cker-s3cret") as server,
+          httpx.Client(base_url=server.url, timeout=30) as client):
+        body = {"builtin": "ur5", "tool": TOOL}
+        assert client.post("/api/robots", json=body).status_code == 401
+        assert client.post("/api/robots", json=body, headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert client.get("/api/robots").json()["count"] == 0  # refused writes stored nothing
+        auth = {"Authorization": "Bearer tr4cker-s3cret"}
+        _, campaign_id = _create_ur5_campaign(client, "with token", headers=auth)
+        with open(UR5_CSV, "rb") as fh:
+            r = client.post(f"/api/campaigns/{campaign_id}/measurements",
+                            files={"file": (UR5_CSV.name, fh, "text/csv")})
+        assert r.status_code == 401
+        assert _upload(client, campaign_id, UR5_CSV, headers=auth)["added"] == 1000
+        assert client.get(f"/api/campaigns/{campaign_id}").json()["n_poses"] == 1000  # reads need no token

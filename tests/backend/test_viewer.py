@@ -14,9 +14,9 @@ import os
 import re
 import socket
 import urllib.request
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -33,17 +33,25 @@ from robocal.io.robot_file import robot_from_dict
 from robocal.kinematics import link_frames, tcp_position
 from robocal.measure.virtual import Instrument, measure, simulate_campaign
 from robocal.plan import sample_regular_joints
-
 from robocal_workbench.backend.core.db import utcnow
 from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import CampaignRow, CampaignStatus, Instrument as InstrumentKind, JobStatus, MeasurementRow
+from robocal_workbench.backend.models import CampaignRow, CampaignStatus, JobStatus, MeasurementRow
+from robocal_workbench.backend.models import Instrument as InstrumentKind
 from robocal_workbench.backend.services.robots import load_robot_model
 from robocal_workbench.backend.viewer import guard as viewer_guard
 from robocal_workbench.backend.viewer import gui as viewer_gui
 from robocal_workbench.backend.viewer import server as viewer_server
 from robocal_workbench.backend.viewer.guard import COOKIE_NAME, VISER_VERSION, ViewerGuard
-from robocal_workbench.backend.viewer.scene import (CALIBRATED_COLOR, NOMINAL_COLOR, ArmScene, exaggerate_frames, residual_segments,
-                                  scene_frames, to_scene_m, wxyz_from_matrix)
+from robocal_workbench.backend.viewer.scene import (
+    CALIBRATED_COLOR,
+    NOMINAL_COLOR,
+    ArmScene,
+    exaggerate_frames,
+    residual_segments,
+    scene_frames,
+    to_scene_m,
+    wxyz_from_matrix,
+)
 from robocal_workbench.backend.viewer.server import ViewerHandle
 from robocal_workbench.backend.viewer.start import start_viewer
 from robocal_workbench.backend.viewer.text import Markdown, to_markdown, to_plain
@@ -93,7 +101,10 @@ def test_exaggerate_frames_scales_the_difference() -> None:
     big = exaggerate_frames(ref, other, 10.0)
     np.testing.assert_allclose(big[:, :3, 3], ref[:, :3, 3] + 10.0 * (other[:, :3, 3] - ref[:, :3, 3]),
                                rtol=0, atol=1e-9)
-    rel = lambda T: Rotation.from_matrix(np.swapaxes(ref[:, :3, :3], -1, -2) @ T[:, :3, :3]).as_rotvec()  # noqa: E731
+
+    def rel(T):
+        return Rotation.from_matrix(np.swapaxes(ref[:, :3, :3], -1, -2) @ T[:, :3, :3]).as_rotvec()
+
     np.testing.assert_allclose(rel(big), 10.0 * rel(other), rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.swapaxes(big[:, :3, :3], -1, -2) @ big[:, :3, :3],
                                np.broadcast_to(np.eye(3), big[:, :3, :3].shape), rtol=0, atol=1e-12)
@@ -229,7 +240,10 @@ def _seed_runs(client: TestClient, *, headers: dict[str, str] | None = None, rob
                     ids=pose_ids or [f"V{i}" for i in range(12)])
     cid = _add_campaign(factory, robot_id, ident, campaign_name)
     vid = _add_campaign(factory, robot_id, valid, f"{campaign_name} (validation)")
-    post = lambda **kw: _post_run(client, headers=headers, **kw)  # noqa: E731
+
+    def post(**kw):
+        return _post_run(client, headers=headers, **kw)
+
     out = {"full": post(robot_id=robot_id, campaign_id=cid, validation_campaign_id=vid, scheme="full"),
            "frames": post(robot_id=robot_id, campaign_id=cid, scheme="frames", split={"fraction": 0.75, "seed": 3})}
     _execute_queued(factory)
@@ -263,7 +277,7 @@ def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, ru
     assert isinstance(viewer, ViewerHandle)
     labels = viewer.refresh_runs()
     assert sorted(labels.values()) == sorted([runs["full"], runs["frames"]])   # finished runs only
-    assert list(labels.values())[0] == max(runs["full"], runs["frames"])      # newest first
+    assert next(iter(labels.values())) == max(runs["full"], runs["frames"])   # newest first
 
     view = viewer.select_run(runs["full"])
     nominal, calibrated, result = _models(viewer_client, runs["full"])
@@ -271,7 +285,7 @@ def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, ru
     assert not np.array_equal(calibrated.params, nominal.params)
     assert viewer.gui.run.value in labels and labels[viewer.gui.run.value] == runs["full"]
     assert len(viewer.gui.joints) == nominal.n_joints
-    for slider, (lo, hi) in zip(viewer.gui.joints, nominal.joint_limits):     # limits in degrees
+    for slider, (lo, hi) in zip(viewer.gui.joints, nominal.joint_limits, strict=True):     # limits in degrees
         assert slider.min == pytest.approx(math.degrees(lo)) and slider.max == pytest.approx(math.degrees(hi))
 
     def check_arms(q: np.ndarray) -> None:
@@ -340,7 +354,7 @@ def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, ru
     viewer.gui.run.value = frames_label
     viewer.wait_idle()
     assert viewer.run is not None and viewer.run.run_id == runs["frames"]
-    n2, c2, r2 = _models(viewer_client, runs["frames"])
+    _n2, c2, r2 = _models(viewer_client, runs["frames"])
     assert viewer.run.pose_ids == tuple(r2["validation"]["pose_ids"]) and len(viewer.run.pose_ids) == 10
     np.testing.assert_allclose(_node(viewer, "/calibrated/tcp").position, tcp_position(c2, viewer.joints) / 1000,
                                rtol=0, atol=1e-9)
@@ -540,7 +554,7 @@ def test_viewer_refuses_other_sites_and_host_names(viewer_client: TestClient) ->
         assert _http(port, Host=host, **_upgrade_headers())[0] == 403
     assert _http(port, Host=f"127.0.0.1:{port}", **_upgrade_headers())[0] == 101
     for host in (f"127.0.0.1:{port}", "localhost", f"[::1]:{port}"):
-        status, headers, body = _http(port, Host=host)
+        status, _headers, body = _http(port, Host=host)
         assert status == 200 and b"<html" in body.lower(), host
 
 

@@ -16,23 +16,25 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import httpx
 import pytest
+
 from tests.support import free_port, robocal_command
 
 CHROMIUM = Path(os.environ.get("ROBOCAL_CHROMIUM", "/usr/bin/chromium"))   # Debian's; override for odd layouts
 REQUIRE_ENV = "ROBOCAL_REQUIRE_BROWSER"
 MISSING_REASON = ("Chromium not installed: apt-get install -y chromium "
-                  f"({CHROMIUM} is missing; the browser tests of tests/browser did NOT run; .ci/run installs it and sets "
-                  f"{REQUIRE_ENV}=1 so that CI fails instead)")
+                  f"({CHROMIUM} is missing; the browser tests of tests/browser did NOT run; .ci/run installs it "
+                  f"and sets {REQUIRE_ENV}=1 so that CI fails instead)")
 CHROMIUM_ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
@@ -42,7 +44,7 @@ REPO = Path(__file__).resolve().parents[2]
 SCREENSHOTS = REPO / "docs" / "screenshots"
 
 _skipped_for_browser: list[str] = []
-STARTED: list["Workbench"] = []   # every workbench of the session (their ports are the allowed ones)
+STARTED: list[Workbench] = []   # every workbench of the session (their ports are the allowed ones)
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -62,7 +64,7 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
         _skipped_for_browser.append(report.nodeid)
 
 
-def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:  # noqa: ANN001
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
     if _skipped_for_browser:
         terminalreporter.write_sep("!", "BROWSER TESTS SKIPPED", red=True, bold=True)
         terminalreporter.write_line(f"{len(_skipped_for_browser)} browser test(s) did not run: {MISSING_REASON}",
@@ -135,14 +137,10 @@ class Workbench:
         """SIGTERM (as systemd or docker do), then SIGKILL of whatever is left of the group."""
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.popen.wait(20)
-            except subprocess.TimeoutExpired:
-                pass
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.popen.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         self.popen.wait(20)
 
 
@@ -238,12 +236,12 @@ def page_errors() -> PageErrors:
 
 
 @pytest.fixture
-def page(browser, request_log: RequestLog, page_errors: PageErrors, request: pytest.FixtureRequest):  # noqa: ANN001, ANN201
+def page(browser, request_log: RequestLog, page_errors: PageErrors, request: pytest.FixtureRequest):
     """A page in a fresh context; its requests (websockets included) go to `request_log`."""
     context = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
     test = request.node.nodeid
 
-    def watch(p) -> None:  # noqa: ANN001
+    def watch(p) -> None:
         p.on("websocket", lambda ws: request_log.entries.append((test, "websocket", ws.url)))
         p.on("pageerror", lambda exc: page_errors.exceptions.append(f"{p.url}: {exc}"))
         p.on("console", lambda msg: msg.type == "error" and page_errors.console.append(f"{p.url}: {msg.text}"))

@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import re
 import time
@@ -66,7 +67,8 @@ def js_fixed(value: float, digits: int) -> str:
 
 
 def check(r: httpx.Response, status: int) -> Any:
-    assert r.status_code == status, f"{r.request.method} {r.request.url}: expected {status}, got {r.status_code}: {r.text}"
+    assert r.status_code == status, (f"{r.request.method} {r.request.url}: expected {status}, "
+                                     f"got {r.status_code}: {r.text}")
     return r.json()
 
 
@@ -114,24 +116,24 @@ def api_runs(bench: Workbench) -> tuple[int, int, int]:
     return robot, ids[0][0], ids[1][0]
 
 
-def table_rows(page, selector: str) -> list[list[str]]:  # noqa: ANN001
+def table_rows(page, selector: str) -> list[list[str]]:
     return page.evaluate("""sel => Array.from(document.querySelectorAll(sel + ' tbody tr'))
         .map(tr => Array.from(tr.cells).map(td => td.textContent.trim()))""", selector)
 
 
-def table_header(page, selector: str) -> list[str]:  # noqa: ANN001
+def table_header(page, selector: str) -> list[str]:
     return page.evaluate("""sel => Array.from(document.querySelectorAll(sel + ' thead th'))
         .map(th => th.textContent.trim())""", selector)
 
 
-def wait_for_histograms(page) -> None:  # noqa: ANN001
+def wait_for_histograms(page) -> None:
     page.wait_for_function("""() => ['norm', 'x', 'y', 'z'].every(k => {
         const el = document.getElementById('hist-' + k);
         return el && Array.isArray(el.data) && el.data.length > 0 && el._fullLayout;
     })""", timeout=30_000)
 
 
-def plotted_histograms(page) -> dict[str, list[dict]]:  # noqa: ANN001
+def plotted_histograms(page) -> dict[str, list[dict]]:
     """Each histogram div's bar traces as Plotly holds them, and the bars its SVG draws."""
     return page.evaluate("""keys => Object.fromEntries(keys.map(k => {
         const el = document.getElementById('hist-' + k);
@@ -141,7 +143,7 @@ def plotted_histograms(page) -> dict[str, list[dict]]:  # noqa: ANN001
     }))""", list(HIST_KEYS))
 
 
-def assert_histograms_equal_api(page, comparison: dict, n_poses: int) -> None:  # noqa: ANN001
+def assert_histograms_equal_api(page, comparison: dict, n_poses: int) -> None:
     plotted = plotted_histograms(page)
     for key in HIST_KEYS:
         api_hist = comparison["histograms"][key]
@@ -159,7 +161,7 @@ def assert_histograms_equal_api(page, comparison: dict, n_poses: int) -> None:  
             assert t["drawn"] == len(counts), f"hist-{key} trace {t['name']}: SVG draws {t['drawn']} bars"
 
 
-def assert_summary_equals_api(page, comparison: dict, labels: dict[str, str]) -> None:  # noqa: ANN001
+def assert_summary_equals_api(page, comparison: dict, labels: dict[str, str]) -> None:
     """`#summary-table`: one row per series with the API's stats as the page rounds them (4 decimals)."""
     header = table_header(page, "#summary-table")
     assert header[:9] == ["series", "mean", "RMS", "std", "max", "p95", "MAE x", "MAE y", "MAE z"], header
@@ -183,7 +185,7 @@ SAMPLER = """(() => { window.__seen = [];
     window.__sample = sample; })();"""
 
 
-def watch_run_page(page, bench: Workbench, run_id: int) -> tuple[dict, list]:  # noqa: ANN001
+def watch_run_page(page, bench: Workbench, run_id: int) -> tuple[dict, list]:
     """On /runs/{id} (the page's init script `SAMPLER` samples the job box every 50 ms from
     its start): wait until the job finished; the API's run and the samples."""
     page.wait_for_function("""() => { const b = document.getElementById('job-progress');
@@ -206,7 +208,7 @@ def progress_story(seen: list) -> str:
     return " → ".join(label + (f" ×{n}" if n > 1 else "") for label, n in story)
 
 
-def start_run_from_campaign_page(page, bench: Workbench, campaign_id: int, scheme: str) -> int:  # noqa: ANN001
+def start_run_from_campaign_page(page, bench: Workbench, campaign_id: int, scheme: str) -> int:
     page.goto(f"{bench.url}/campaigns/{campaign_id}")
     page.wait_for_selector("#run-form[data-ready='1'] #run-submit:not([disabled])")
     page.select_option("#run-scheme", scheme)
@@ -223,14 +225,17 @@ HIDE_OVERLAYS = """() => {
     const main = canvases.reduce((a, c) => (c.width * c.height > a.width * a.height ? c : a));  // the WebGL one
     main.id = main.id || 'robocal-test-canvas';
     for (const el of document.body.querySelectorAll('*')) {
-        if (el !== main && !el.contains(main) && !main.contains(el)) el.style.setProperty('visibility', 'hidden', 'important');
+        if (el !== main && !el.contains(main) && !main.contains(el))
+            el.style.setProperty('visibility', 'hidden', 'important');
     }
     return '#' + main.id;
 }"""
-SHOW_OVERLAYS = """() => { for (const el of document.body.querySelectorAll('*')) el.style.removeProperty('visibility'); }"""
+SHOW_OVERLAYS = """() => {
+    for (const el of document.body.querySelectorAll('*')) el.style.removeProperty('visibility');
+}"""
 
 
-def canvas_pixels(frame) -> np.ndarray:  # noqa: ANN001
+def canvas_pixels(frame) -> np.ndarray:
     """The viser canvas of `frame` (a Page or Frame) as an (H, W, 3) uint8 array, nothing over it."""
     from PIL import Image
 
@@ -246,13 +251,16 @@ def pixel_stats(rgb: np.ndarray) -> dict[str, float]:
     from robocal_workbench.backend.viewer.scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR
 
     flat = rgb.reshape(-1, 3).astype(int)
-    near = lambda c: int((np.abs(flat - np.array(c)).max(axis=1) <= 40).sum())  # noqa: E731
+
+    def near(c):
+        return int((np.abs(flat - np.array(c)).max(axis=1) <= 40).sum())
+
     return {"std": float(flat.std()), "colours": len(np.unique(flat @ np.array([65536, 256, 1]))),
             "calibrated": near(CALIBRATED_COLOR), "measured": near(MEASURED_COLOR), "nominal": near(NOMINAL_COLOR),
             "pixels": flat.shape[0]}
 
 
-def wait_for_scene(frame, timeout: float = 45.0) -> dict[str, float]:  # noqa: ANN001
+def wait_for_scene(frame, timeout: float = 45.0) -> dict[str, float]:
     """Screenshot the canvas until the run's scene shows (orange and green pixels), or fail."""
     deadline = time.monotonic() + timeout
     frame.wait_for_selector("canvas", state="visible", timeout=int(timeout * 1000))
@@ -266,18 +274,16 @@ def wait_for_scene(frame, timeout: float = 45.0) -> dict[str, float]:  # noqa: A
         time.sleep(1.0)
 
 
-def close_viser_notifications(page) -> None:  # noqa: ANN001
+def close_viser_notifications(page) -> None:
     """viser announces software WebGL with a notification over the scene: close it for the picture."""
     for button in page.locator(".mantine-Notification-root button, .mantine-Notification-closeButton").all():
-        try:
+        with contextlib.suppress(Exception):   # gone already
             button.click(timeout=2000)
-        except Exception:  # noqa: BLE001 - gone already
-            pass
 
 
 # --- 1. the engineer's path -------------------------------------------------------------
 
-def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Workbench, screenshots_dir: Path) -> None:  # noqa: ANN001
+def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Workbench, screenshots_dir: Path) -> None:
     bench = workbench
     page.add_init_script(SAMPLER)
     page.goto(bench.url + "/")
@@ -318,13 +324,15 @@ def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Wor
     assert page.text_content("#upload-preview-layout") == f"Layout: {GRID_LAYOUT}"
     assert (f"{UR5_CSV.name}: 1000 pose(s) (first 20 shown); split on comma, decimal point; units length mm, "
             f"angle deg, joint deg; pose ids from the file.") in page.text_content("#upload-preview-summary")
-    assert page.text_content("#upload-preview-header") == "File header: " + UR5_CSV.read_text().splitlines()[0].replace(",", ", ")
+    header = UR5_CSV.read_text().splitlines()[0]
+    assert page.text_content("#upload-preview-header") == "File header: " + header.replace(",", ", ")
     assert table_header(page, "#upload-preview-table") == POINT_COLUMNS
     previewed = table_rows(page, "#upload-preview-table")
     assert len(previewed) == 20
     page.click("#upload-submit")
     page.wait_for_selector("#upload-success")
-    assert f"Added 1000 pose(s) from {UR5_CSV.name}; the campaign now holds 1000." in page.text_content("#upload-success")
+    added = f"Added 1000 pose(s) from {UR5_CSV.name}; the campaign now holds 1000."
+    assert added in page.text_content("#upload-success")
     assert f"Read as: {GRID_LAYOUT}." in page.text_content("#upload-success")
     page.wait_for_function("() => /of 1000$/.test(document.getElementById('points-range').textContent)")
     assert page.text_content("#campaign-poses").strip().endswith("1000")
@@ -381,7 +389,7 @@ def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Wor
 
 # --- 2. the 3D view -----------------------------------------------------------------------
 
-def test_viewer_renders_the_run(page, workbench: Workbench, screenshots_dir: Path) -> None:  # noqa: ANN001
+def test_viewer_renders_the_run(page, workbench: Workbench, screenshots_dir: Path) -> None:
     bench = workbench
     _, _, t10 = api_runs(bench)
     page.goto(f"{bench.url}/runs/{t10}")
@@ -410,7 +418,7 @@ def test_viewer_renders_the_run(page, workbench: Workbench, screenshots_dir: Pat
 
 # --- 4. the demo --------------------------------------------------------------------------
 
-def test_pages_show_the_seeded_demo(page, page_errors, demo_workbench: Workbench) -> None:  # noqa: ANN001
+def test_pages_show_the_seeded_demo(page, page_errors, demo_workbench: Workbench) -> None:
     bench = demo_workbench
     with bench.api() as c:
         robots = check(c.get("/api/robots"), 200)["items"]
@@ -467,12 +475,13 @@ def bad_csv() -> tuple[bytes, int]:
     return ("\n".join(lines) + "\n").encode(), 4
 
 
-def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:  # noqa: ANN001
+def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:
     bench = workbench
     _, campaign_id = api_ur5_campaign(bench, "bad file")
     content, line = bad_csv()
     # the same request the page's form sends (its default fields)
-    r = api_upload(bench, campaign_id, "bad.csv", content, length_unit="mm", angle_unit="deg", decimal=".", format="auto")
+    r = api_upload(bench, campaign_id, "bad.csv", content, length_unit="mm", angle_unit="deg", decimal=".",
+                   format="auto")
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
     assert f"line {line}" in detail and "joint_3" in detail, detail
@@ -484,7 +493,8 @@ def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:  
     page.wait_for_selector("#upload-preview-error .state.error")
     shown = page.text_content("#upload-preview-error")
     assert detail in shown and "HTTP 422" in shown, shown
-    assert page.text_content("#upload-preview-header") == "File header: " + content.decode().splitlines()[0].replace(",", ", ")
+    header = content.decode().splitlines()[0]
+    assert page.text_content("#upload-preview-header") == "File header: " + header.replace(",", ", ")
     assert page.locator("#upload-preview-table").count() == 0
     page.click("#upload-submit")
     page.wait_for_selector("#upload-error .state.error")
@@ -517,7 +527,8 @@ def test_bad_upload_shows_the_api_message(page, workbench: Workbench) -> None:  
     assert len(table_rows(page, "#upload-preview-table")) == 20
     page.click("#upload-submit")
     page.wait_for_selector("#upload-success")
-    assert f"Added {n} pose(s) from ur5_default.csv; the campaign now holds {n}." in page.text_content("#upload-success")
+    added = f"Added {n} pose(s) from ur5_default.csv; the campaign now holds {n}."
+    assert added in page.text_content("#upload-success")
     assert page.text_content("#upload-error").strip() == ""
     with bench.api() as c:
         assert check(c.get(f"/api/campaigns/{campaign_id}"), 200)["n_poses"] == n
@@ -535,11 +546,11 @@ def default_layout_csv(n: int = 60) -> tuple[bytes, int]:
     return ("\n".join(lines) + "\n").encode(), n
 
 
-def test_failed_run_shows_its_error(page, workbench: Workbench) -> None:  # noqa: ANN001
+def test_failed_run_shows_its_error(page, workbench: Workbench) -> None:
     """A run of the UR5 data on a robot whose tool was typed in µm instead of mm: the solver
     refuses the mismatch, the job fails, and the run page says why."""
     bench = workbench
-    robot_id, campaign_id = api_ur5_campaign(bench, "UR5 grid 1000, wrong tool")
+    _robot_id, campaign_id = api_ur5_campaign(bench, "UR5 grid 1000, wrong tool")
     check(api_upload(bench, campaign_id, UR5_CSV.name, UR5_CSV.read_bytes()), 201)
     with bench.api() as c:
         wrong = check(c.post("/api/robots", json={"builtin": "ur5", "name": "UR5 tool in um",
@@ -564,7 +575,7 @@ def test_failed_run_shows_its_error(page, workbench: Workbench) -> None:  # noqa
 
 # --- 3. nothing leaves the workbench (last: it checks every test's requests) ---------------------
 
-def test_no_request_leaves_the_workbench(page, workbench: Workbench, request_log) -> None:  # noqa: ANN001
+def test_no_request_leaves_the_workbench(page, workbench: Workbench, request_log) -> None:
     bench = workbench
     # this test's own pages, so that it checks something when it runs alone
     page.goto(bench.url + "/")

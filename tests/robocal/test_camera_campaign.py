@@ -105,12 +105,14 @@ def test_no_usable_image_is_an_error(tmp_path):
     with table.open("a") as f:                          # a table row may not reach out of the campaign
         f.write("../secret.png" + ",0" * 6 + "\n")
     campaign = import_campaign(tmp_path / "c", BOARD, CAM)
-    assert campaign.records[1].status is DetectionStatus.MISSING and "outside the campaign" in campaign.records[1].reason
-    with pytest.raises(ValueError, match="no usable image in the campaign: .*'not found': 1"):
+    outside = campaign.records[1]
+    assert outside.status is DetectionStatus.MISSING and "outside the campaign" in outside.reason
+    with pytest.raises(ValueError, match=r"no usable image in the campaign: .*'not found': 1"):
         campaign.measurements()
 
 
-@pytest.mark.parametrize("member", ["../evil.png", "/tmp/evil.png", "a/../../evil.png", "C:/evil.png", "a\\..\\evil.png"])
+@pytest.mark.parametrize("member", ["../evil.png", "/tmp/evil.png", "a/../../evil.png", "C:/evil.png",
+                                    "a\\..\\evil.png"])
 def test_zip_names_cannot_escape(tmp_path, member):
     archive = tmp_path / "bad.zip"
     with zipfile.ZipFile(archive, "w") as zf:
@@ -142,7 +144,7 @@ def test_zip_symlink_member_refused(tmp_path):
     info.external_attr = (0o120777 << 16)          # a symbolic link
     with zipfile.ZipFile(archive, "w") as zf:
         zf.writestr(info, "/etc/passwd")
-    with pytest.raises(ValueError, match="'link.png' would be written outside"):
+    with pytest.raises(ValueError, match=r"'link\.png' would be written outside"):
         safe_extract(archive, tmp_path / "dest")
 
 
@@ -153,20 +155,20 @@ def test_not_a_zip_and_not_a_folder(tmp_path):
         safe_extract(bogus, tmp_path / "x")
     with pytest.raises(ValueError, match="neither a folder nor a zip archive"):
         import_campaign(bogus, BOARD, CAM)
-    with pytest.raises(ValueError, match="joint table 'joints.csv' not found"):
+    with pytest.raises(ValueError, match=r"joint table 'joints\.csv' not found"):
         import_campaign(tmp_path, BOARD, CAM)
 
 
 def test_read_image_errors_name_the_file(tmp_path):
     bad = tmp_path / "frame_17.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n truncated")
-    with pytest.raises(ValueError, match="cannot decode image file 'frame_17.png'"):
+    with pytest.raises(ValueError, match=r"cannot decode image file 'frame_17\.png'"):
         read_image(bad)
-    with pytest.raises(ValueError, match="frame_18.png' does not exist"):
+    with pytest.raises(ValueError, match=r"frame_18\.png' does not exist"):
         read_image(tmp_path / "frame_18.png")
     empty = tmp_path / "empty.png"
     empty.write_bytes(b"")
-    with pytest.raises(ValueError, match="'empty.png' \\(0 bytes\\)"):
+    with pytest.raises(ValueError, match=r"'empty\.png' \(0 bytes\)"):
         read_image(empty)
 
 
@@ -190,7 +192,7 @@ def test_joint_table_units(tmp_path):
         read_joint_table("image,q1,q2\na.png,90,180\n")
     with pytest.raises(ValueError, match="unknown unit 'grad'"):
         read_joint_table("image,q1_grad\na.png,90\n")
-    with pytest.raises(ValueError, match="expected joint columns q1..qN"):
+    with pytest.raises(ValueError, match=r"expected joint columns q1\.\.qN"):
         read_joint_table("image,q1_deg,q3_deg\na.png,1,2\n")
     with pytest.raises(ValueError, match="expected 6 joint columns, got 2"):
         read_joint_table("image,q1_deg,q2_deg\na.png,1,2\n", n_joints=6)

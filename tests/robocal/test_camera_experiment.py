@@ -48,7 +48,7 @@ def test_board_pose_accuracy_at_600_to_1000_mm(result):
     """Seed 001 measured 0.2–0.4 mm at 600–1000 mm with a 752 × 582 camera; with 1280 × 960
     and the calibrated (not the true) intrinsics the board pose is within 0.4 mm everywhere."""
     b = result["board_pose"]
-    assert 590.0 < b["distance_mm"]["min"] and b["distance_mm"]["max"] < 1010.0
+    assert b["distance_mm"]["min"] > 590.0 and b["distance_mm"]["max"] < 1010.0
     assert b["n"] == 30
     assert b["translation_mm"]["max"] < 0.4 and b["translation_mm"]["mean"] < 0.3
     assert b["camera_position_mm"]["max"] < 0.4 and b["camera_position_mm"]["mean"] < 0.2

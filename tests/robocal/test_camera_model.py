@@ -52,7 +52,7 @@ def test_intrinsics_validation():
         CameraIntrinsics(fx=0.0, fy=1.0, cx=0, cy=0, width=10, height=10)
     with pytest.raises(ValueError, match="image size"):
         CameraIntrinsics(fx=1.0, fy=1.0, cx=0, cy=0, width=10.5, height=10)
-    with pytest.raises(ValueError, match="only .k1, k2, p1, p2, k3. are supported"):
+    with pytest.raises(ValueError, match=r"only \(k1, k2, p1, p2, k3\) are supported"):
         CameraIntrinsics.from_opencv(np.eye(3), [0, 0, 0, 0, 0, 0.1], (10, 10))
     with pytest.raises(ValueError, match="3x3 camera matrix"):
         CameraIntrinsics.from_opencv(np.eye(4), [0] * 5, (10, 10))
@@ -87,7 +87,7 @@ def test_board_geometry():
                                [BLACK, BLACK, WHITE])
     with pytest.raises(ValueError, match="dot diameter < spacing"):
         CircleGrid(4, 5, 10.0, 10.0)
-    with pytest.raises(ValueError, match="7x5 chessboard .* looks the same turned by 180°"):
+    with pytest.raises(ValueError, match=r"7x5 chessboard .* looks the same turned by 180°"):
         Chessboard(7, 5, 10.0)
     with pytest.raises(ValueError, match="cols, rows >= 2"):
         Chessboard(1, 4, 10.0)
@@ -114,7 +114,8 @@ def test_subpixel_rays_match_exact_undistortion(vga_renderer):
     assert all(len({tuple(c) for c in strata[k].T}) == s * s for k in range(20))
 
 
-@pytest.mark.parametrize("board", [BOARD, CircleGrid(cols=4, rows=7, spacing=25.0, diameter=15.0)], ids=["chess", "circles"])
+@pytest.mark.parametrize("board", [BOARD, CircleGrid(cols=4, rows=7, spacing=25.0, diameter=15.0)],
+                         ids=["chess", "circles"])
 def test_edge_pixel_shortcut_equals_full_supersampling(board):
     """Only pixels near an edge are supersampled; the image equals brute-force supersampling
     of every pixel (to float32 rounding), for straight edges and for dot arcs alike."""
@@ -134,7 +135,8 @@ def test_edge_pixel_shortcut_equals_full_supersampling(board):
 def test_render_is_fast_at_1280x960():
     """Per image only a homography and a checker lookup: well under a second at 1280 × 960
     (~0.1–0.3 s measured on 2 cores; the bound leaves 3× for a loaded machine)."""
-    cam = CameraIntrinsics(fx=1400.0, fy=1400.0, cx=648.5, cy=474.2, width=1280, height=960, dist=(-0.22, 0.09, 0, 0, 0))
+    cam = CameraIntrinsics(fx=1400.0, fy=1400.0, cx=648.5, cy=474.2, width=1280, height=960,
+                           dist=(-0.22, 0.09, 0, 0, 0))
     board = Chessboard(9, 6, 40.0)
     r = Renderer(cam, board, supersample=6, blur_px=1.0)
     T = _view(np.random.default_rng(1), board, distance=(800.0, 800.0))

@@ -38,7 +38,7 @@ FRAME = ("x", "y", "z", "rx", "ry", "rz")
 
 def _frame(T: np.ndarray) -> dict[str, float]:
     xyz, rxyz = xyz_rxyz_from_frame(T)
-    return dict(zip(FRAME, np.r_[xyz, rxyz]))
+    return dict(zip(FRAME, np.r_[xyz, rxyz], strict=True))
 
 
 def _random_poses(rng: np.random.Generator, n: int, spread_mm: float = 500.0) -> np.ndarray:
@@ -116,7 +116,8 @@ def test_with_hand_eye_recovers_base_and_tool_of_a_robot():
     """On exact poses of the nominal arm with unknown base and tool, the warm start is exact."""
     nominal = load_robot("ur5")
     rng = np.random.default_rng(3)
-    true = nominal.with_frames(base=_frame(_random_poses(rng, 1, 800.0)[0]), tool=_frame(_random_poses(rng, 1, 80.0)[0]))
+    true = nominal.with_frames(base=_frame(_random_poses(rng, 1, 800.0)[0]),
+                               tool=_frame(_random_poses(rng, 1, 80.0)[0]))
     data = measure_exact(true, rng.uniform(-2.0, 2.0, (6, 6)))
     start = with_hand_eye(nominal, data)
     np.testing.assert_allclose(forward_kinematics(start, data.q), forward_kinematics(true, data.q), atol=1e-8)
@@ -150,9 +151,9 @@ def test_pnp_refuses_what_does_not_fit():
     uv = project_board(CAM, T[None], BOARD.object_points())[0]
     swapped = uv.copy()
     swapped[[0, 53]] = uv[[53, 0]]                 # two corners matched the wrong way round
-    with pytest.raises(PoseError, match="reprojection RMS .* exceeds 1.0 px"):
+    with pytest.raises(PoseError, match=r"reprojection RMS .* exceeds 1\.0 px"):
         estimate_board_pose(CAM, BOARD.object_points(), swapped)
-    with pytest.raises(PoseError, match="behind the camera|exceeds 1.0 px"):
+    with pytest.raises(PoseError, match=r"behind the camera|exceeds 1\.0 px"):
         estimate_board_pose(CAM, BOARD.object_points(), np.random.default_rng(0).permutation(uv))
     with pytest.raises(ValueError, match=r"got \(54, 3\) and \(53, 2\)"):
         estimate_board_pose(CAM, BOARD.object_points(), uv[:-1])
@@ -222,7 +223,8 @@ RIGHT = CameraIntrinsics(810.0, 808.0, 325.0, 236.0, 640, 480, (-0.12, 0.03, 0, 
 SMALL = Chessboard(cols=8, rows=5, square=25.0)
 SMALL_CENTRE = np.array([87.5, 50.0, 0.0])
 # the right camera 250 mm to the right of the left one, turned 8° inwards
-T_RIGHT_LEFT = invert_transform(make_transform(Rotation.from_euler("y", -8.0, degrees=True).as_matrix(), [250.0, 0.0, 0.0]))
+T_RIGHT_LEFT = invert_transform(make_transform(Rotation.from_euler("y", -8.0, degrees=True).as_matrix(),
+                                               [250.0, 0.0, 0.0]))
 
 
 def _board_views(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -294,7 +296,7 @@ def test_stereo_campaign_full_pose_identification(stereo_calibration):
     ok[ok] &= joint_conditioning(arm, ik.q[ok]) > 0.05
     q = ik.q[ok][:45]
     assert len(q) == 45
-    links = [n for n, g in zip(nominal.param_names, nominal.param_groups) if g not in ("base", "tool")]
+    links = [n for n, g in zip(nominal.param_names, nominal.param_groups, strict=True) if g not in ("base", "tool")]
     true = perturb(nominal, None, rng, names=links).with_frames(base=_frame(invert_transform(T_base_left)),
                                                                 tool=_frame(T_flange_board))
     T_left_board = forward_kinematics(true, q)

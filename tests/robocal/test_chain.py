@@ -111,8 +111,11 @@ def random_spec(seed: int, convention: str, n: int, parallel: bool) -> dict:
     """A random robot table; `parallel` makes all consecutive joint axes (nearly) parallel."""
     rng = np.random.default_rng(seed)
     prism = [bool(b) for b in rng.random(n) < 0.3]
-    frame = lambda s: dict(zip(("x", "y", "z"), rng.uniform(-s, s, 3)), **dict(  # noqa: E731
-        zip(("rx", "ry", "rz"), rng.uniform(-np.pi, np.pi, 3))))
+
+    def frame(s):
+        return dict(zip(("x", "y", "z"), rng.uniform(-s, s, 3), strict=True),
+                    **dict(zip(("rx", "ry", "rz"), rng.uniform(-np.pi, np.pi, 3), strict=True)))
+
     links = []
     if convention == "mcpc":
         for i in range(n + 1):
@@ -261,8 +264,8 @@ def test_forward_kinematics_matches_matrix_product(convention: str, kind: str, a
 def _ur5() -> Robot:
     d, a = [89.159, 0, 0, 109.15, 94.65, 82.3], [0, -425.0, -392.25, 0, 0, 0]
     alpha = np.deg2rad([90, 0, 0, 90, -90, 0])
-    return Robot.from_table("UR5", "dh", [Joint()] * 6, [dict(d=x, a=y, alpha=z) for x, y, z in zip(d, a, alpha)],
-                            tool=dict(z=50.0, rx=0.1))
+    links = [dict(d=x, a=y, alpha=z) for x, y, z in zip(d, a, alpha, strict=True)]
+    return Robot.from_table("UR5", "dh", [Joint()] * 6, links, tool=dict(z=50.0, rx=0.1))
 
 
 @pytest.mark.parametrize("where", ["wrist", "elbow", "both"])
@@ -324,7 +327,7 @@ def test_seed002_eq8_single_mdh_link(seed: int) -> None:
     theta, alpha, beta = rng.uniform(-np.pi, np.pi, 3)
     d, a = rng.uniform(-500, 500, 2)
     base_values = np.r_[rng.uniform(-1000, 1000, 3), rng.uniform(-np.pi, np.pi, 3)]
-    base = dict(zip(("x", "y", "z", "rx", "ry", "rz"), base_values))
+    base = dict(zip(("x", "y", "z", "rx", "ry", "rz"), base_values, strict=True))
     robot = Robot.from_table("one link", "mdh", [Joint()],
                              [dict(theta=theta, d=d, a=a, alpha=alpha, beta=beta)], base=base, beta_joints=(1,))
     q = rng.uniform(-np.pi, np.pi, (5, 1))

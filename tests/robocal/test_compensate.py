@@ -33,7 +33,7 @@ def campaign(rs010n):
 
 
 def test_d10_copies_exactly_the_compensable_set_and_frames(rs010n, campaign):
-    true, data, _ = campaign
+    _true, data, _ = campaign
     full = identify(rs010n, data)
     comp = d10(rs010n, full)
     copied = set(rs010n.compensable) | set(rs010n.frame_parameter_names())
@@ -44,27 +44,33 @@ def test_d10_copies_exactly_the_compensable_set_and_frames(rs010n, campaign):
 
 
 def test_t10_fits_only_compensable_and_frames_and_beats_d10(rs010n, campaign):
-    true, data, rng = campaign
+    _true, data, _rng = campaign
     res = t10(rs010n, data)
     allowed = set(rs010n.compensable) | set(rs010n.frame_parameter_names())
     assert set(res.fitted) <= allowed
-    changed = {n for n, a, b in zip(rs010n.param_names, res.robot.params, rs010n.params) if a != b}
+    changed = {n for n, a, b in zip(rs010n.param_names, res.robot.params, rs010n.params, strict=True) if a != b}
     assert changed <= allowed
     # on the identification poses T-10 minimizes the residual over the same 10 + frames that
     # D-10 fills in from the full model, so its fit residual cannot be larger
     full = identify(rs010n, data)
     d = d10(rs010n, full)
-    rms = lambda r: float(np.sqrt(np.mean(np.sum((forward_kinematics(r, data.q)[:, :3, 3] - data.position) ** 2, 1))))  # noqa: E731
+
+    def rms(r):
+        return float(np.sqrt(np.mean(np.sum((forward_kinematics(r, data.q)[:, :3, 3] - data.position) ** 2, 1))))
+
     assert rms(res.robot) <= rms(d) + 1e-9
 
 
 def test_t10_from_model_absorbs_the_full_model(rs010n, campaign):
-    true, data, rng = campaign
+    _true, data, rng = campaign
     full = identify(rs010n, data)
     dense = t10_from_model(rs010n, full.robot, n_samples=800, seed=3)
     q_val = sample_regular_joints(rs010n, 200, rng)
     p_full = forward_kinematics(full.robot, q_val)[:, :3, 3]
-    err = lambda r: float(np.sqrt(np.mean(np.sum((forward_kinematics(r, q_val)[:, :3, 3] - p_full) ** 2, 1))))  # noqa: E731
+
+    def err(r):
+        return float(np.sqrt(np.mean(np.sum((forward_kinematics(r, q_val)[:, :3, 3] - p_full) ** 2, 1))))
+
     assert err(dense.robot) < err(d10(rs010n, full))
     assert err(dense.robot) < err(rs010n)
 
@@ -88,7 +94,7 @@ def test_target_correction_lands_on_target_when_the_model_is_true(rs010n, campai
 
 def test_controller_table_in_degrees_and_mm(rs010n, campaign):
     """Rows hold internal units (mm / rad); their edge form, and the CSV, mm / deg."""
-    true, data, _ = campaign
+    _true, data, _ = campaign
     comp = d10(rs010n, identify(rs010n, data))
     rows = controller_table(rs010n, comp)
     assert [r.name for r in rows[:10]] == list(rs010n.compensable)

@@ -50,8 +50,8 @@ def assert_same_fk(a: Robot, b: Robot, q: np.ndarray) -> None:
 
 
 def random_frame(rng: np.random.Generator) -> dict[str, float]:
-    return dict(zip(("x", "y", "z"), rng.uniform(-500, 500, 3))) | dict(
-        zip(("rx", "ry", "rz"), rng.uniform(-np.pi, np.pi, 3)))
+    return dict(zip(("x", "y", "z"), rng.uniform(-500, 500, 3), strict=True)) | dict(
+        zip(("rx", "ry", "rz"), rng.uniform(-np.pi, np.pi, 3), strict=True))
 
 
 def random_dh(seed: int, convention: str = "dh") -> Robot:

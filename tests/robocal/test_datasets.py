@@ -138,7 +138,8 @@ def test_bundled_paths_and_licences():
         assert "robocal" in path.parts and "shared" not in path.parts
         assert (path.parent / "SOURCE.md").is_file()
         assert any((path.parent / lic).is_file() for lic in ("LICENSE", "LICENSE.md"))
-    with pytest.raises(ValueError, match=r"unknown bundled dataset 'ur3'.*\['ur10_ipa_6d', 'ur5_grid_1000', 'wam_grid_215'\]"):
+    with pytest.raises(ValueError,
+                       match=r"unknown bundled dataset 'ur3'.*\['ur10_ipa_6d', 'ur5_grid_1000', 'wam_grid_215'\]"):
         bundled_dataset_path("ur3")
 
 

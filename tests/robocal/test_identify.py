@@ -41,7 +41,7 @@ def test_weak_directions_fixed_by_the_noise_argument(rs010n):
     """With the SMR on the flange axis, the wrist offsets a5/d5 move the TCP by only ~0.003 mm
     per mm over this campaign: at 0.01 mm noise they would be determined to ±4 mm, worse than
     the 1 mm prior, so they are fixed; at 1e-6 mm noise they are fitted."""
-    true, data, _ = _campaign(rs010n, 60, seed=1)
+    _true, data, _ = _campaign(rs010n, 60, seed=1)
     noisy = identify(rs010n, data, noise_mm=0.01)
     exact = identify(rs010n, data, noise_mm=1e-6)
     weak = [s for s in noisy.identifiability.singular_values if 1e-5 < s < 0.01]
@@ -136,7 +136,7 @@ def test_warm_start_finds_a_far_tracker_frame(rs010n):
     true = perturb(rs010n, (0.5, 0.5e-3), rng)
     T_world_base = frame_from_xyz_rxyz(np.array([2500.0, -1200.0, 400.0]), np.array([0.1, -0.2, 2.1]))
     xyz, rxyz = xyz_rxyz_from_frame(T_world_base)
-    true = true.with_frames(base=dict(zip(("x", "y", "z", "rx", "ry", "rz"), [*xyz, *rxyz])))
+    true = true.with_frames(base=dict(zip(("x", "y", "z", "rx", "ry", "rz"), [*xyz, *rxyz], strict=True)))
     data = measure_exact(true, sample_regular_joints(rs010n, 50, rng)).position_only()
     res = identify(rs010n, data, noise_mm=1e-6)
     assert res.rms_mm < 1e-6
@@ -144,7 +144,7 @@ def test_warm_start_finds_a_far_tracker_frame(rs010n):
 
 
 def test_angles_come_back_periodic(rs010n):
-    true, data, _ = _campaign(rs010n, 50, seed=9)
+    _true, data, _ = _campaign(rs010n, 50, seed=9)
     start = rs010n.with_params({"theta_off[2]": rs010n.value("theta_off[2]") + 2 * np.pi})
     res = identify(rs010n, data, start=start, noise_mm=0.01)
     assert abs(res.robot.value("theta_off[2]") - rs010n.value("theta_off[2]")) < 0.01

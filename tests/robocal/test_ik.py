@@ -18,7 +18,7 @@ def rs010n() -> Robot:
     """Seed 002 Table I geometry: MDH with β on joint 2, tool 100 mm along the flange z."""
     theta, alpha = deg([0, -90, 0, 0, 90, 0]), deg([-90, 0, -90, 90, -90, 0])
     a, d = [100, 650, 0, 0, 0, 0], [0, 0, 0, 700, 0, 0]
-    rows = [dict(theta=t, d=di, a=ai, alpha=al) for t, di, ai, al in zip(theta, d, a, alpha)]
+    rows = [dict(theta=t, d=di, a=ai, alpha=al) for t, di, ai, al in zip(theta, d, a, alpha, strict=True)]
     rows[1]["beta"] = 0.0
     return Robot.from_table("RS010N", "mdh", [Joint()] * 6, rows, tool=dict(z=100.0), beta_joints=(2,))
 
@@ -28,7 +28,7 @@ def ur5() -> Robot:
     a = [0, -425.0, -392.25, 0, 0, 0]
     alpha = deg([90, 0, 0, 90, -90, 0])
     return Robot.from_table("UR5", "dh", [Joint()] * 6,
-                            [dict(d=di, a=ai, alpha=al) for di, ai, al in zip(d, a, alpha)])
+                            [dict(d=di, a=ai, alpha=al) for di, ai, al in zip(d, a, alpha, strict=True)])
 
 
 ROBOTS = pytest.mark.parametrize("make", [rs010n, ur5], ids=["RS010N", "UR5"])
@@ -78,8 +78,9 @@ def test_true_robot_reaches_nominal_targets(make) -> None:
     rng = np.random.default_rng(7)
     true = perturb(nominal, None, rng)
     q_nom = sample_joints(nominal, 400, rng)
-    L = sum(abs(nominal.value(n)) for n, qn, g in zip(nominal.param_names, nominal.param_quantities,
-                                                     nominal.param_groups) if qn == "length" and g != "base")
+    L = sum(abs(nominal.value(n))
+            for n, qn, g in zip(nominal.param_names, nominal.param_quantities, nominal.param_groups, strict=True)
+            if qn == "length" and g != "base")
     _, J = kinematics.joint_jacobian(nominal, q_nom)
     J[:, 3:] *= L
     well = np.linalg.svd(J, compute_uv=False)[:, -1] >= 50.0

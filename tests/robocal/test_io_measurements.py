@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from robocal.io.bounded_json import MAX_JSON_DEPTH, MAX_JSON_INT_DIGITS, parse_json
 from robocal.io.csvtable import MAX_CELL_CHARS, MAX_LINE_CHARS, read_csv_rows, read_header_fields
+from robocal.io.datasets import bundled_dataset_path, load_dataset
 from robocal.io.measurements import (
     ColumnMap,
     default_columns,
@@ -23,6 +24,7 @@ from robocal.io.measurements import (
     write_measurements_csv,
 )
 from robocal.measure.sets import MeasurementSet
+from robocal.robot import Joint, JointType, Robot
 
 DEFAULT = (
     "id,q1,q2,q3,x,y,z\n"
@@ -153,7 +155,8 @@ def test_bad_input_names_line_and_column(text, pattern):
 
 def test_missing_mapped_column_lists_header():
     cmap = {"q": ["j1"], "x": "X", "y": "Y", "z": "Zed"}
-    with pytest.raises(ValueError, match=r"line 1, column 'Zed': missing column; the header has \['j1', 'X', 'Y', 'Z'\]"):
+    with pytest.raises(ValueError,
+                       match=r"line 1, column 'Zed': missing column; the header has \['j1', 'X', 'Y', 'Z'\]"):
         read_measurements_csv("j1,X,Y,Z\n1,2,3,4\n", columns=cmap)
 
 
@@ -169,7 +172,8 @@ def test_decimal_comma_without_declaring_it():
 
 def test_duplicate_ids_named_with_lines():
     text = "id,q1,x,y,z\na,1,2,3,4\nb,1,2,3,4\na,1,2,3,4\nb,0,0,0,0\n"
-    with pytest.raises(ValueError, match=r"line 4, column 'id': duplicate pose ids: 'a' on lines 2, 4; 'b' on lines 3, 5"):
+    with pytest.raises(ValueError,
+                       match=r"line 4, column 'id': duplicate pose ids: 'a' on lines 2, 4; 'b' on lines 3, 5"):
         read_measurements_csv(text)
 
 
@@ -272,6 +276,84 @@ def test_json_and_csv_round_trip_property(n, n_joints, seed):
     buffer = io.StringIO()
     write_measurements_csv(mset, buffer, angle_unit="rad")
     _assert_same(mset, read_measurements_csv(buffer.getvalue(), angle_unit="rad"), atol_rot=1e-9)
+
+
+# ---------------------------------------------------------------- prismatic joints
+
+#: an arm whose third joint is prismatic: that joint's value is a length (mm), not an angle
+RRP = Robot.from_table("RRP", "dh", [Joint(), Joint(), Joint(JointType.PRISMATIC, 0.0, 300.0)],
+                       [dict(d=300.0, alpha=np.pi / 2), dict(a=400.0), dict()])
+PRISMATIC = (
+    "id,q1,q2,q3,x,y,z\n"
+    "a,90,-45,150,1.5,2,3\n"
+    "b,10,20,250.5,-4,5.25,6\n"
+)
+
+
+def test_a_prismatic_joint_column_is_a_length_in_the_length_unit():
+    assert RRP.joint_units == ("rad", "rad", "mm")
+    m = read_measurements_csv(PRISMATIC, joint_types=RRP.joint_types)
+    np.testing.assert_array_equal(m.q[:, 2], [150.0, 250.5])          # mm as written: no angle factor
+    np.testing.assert_allclose(m.q[:, :2], np.radians([[90, -45], [10, 20]]), rtol=0, atol=1e-15)
+    assert m.meta["joint_types"] == ["revolute", "revolute", "prismatic"]
+    assert m.meta["units"] == {"length": "mm", "angle": "deg", "joint": "deg"}
+    # in metres and radians: the prismatic column follows the length unit, the others the joint unit
+    metres = read_measurements_csv(PRISMATIC.replace(",150,", ",0.15,").replace(",250.5,", ",0.2505,"),
+                                   length_unit="m", joint_unit="rad", joint_types=RRP.joint_types)
+    np.testing.assert_allclose(metres.q[:, 2], [150.0, 250.5], rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(metres.q[:, :2], [[90, -45], [10, 20]])
+    np.testing.assert_allclose(metres.position, 1000.0 * m.position, rtol=1e-15, atol=0)
+
+
+def test_without_joint_types_every_joint_is_revolute_as_before():
+    before = read_measurements_csv(PRISMATIC)
+    np.testing.assert_allclose(before.q[0], np.radians([90, -45, 150]), rtol=0, atol=1e-15)
+    assert "joint_types" not in before.meta
+    revolute = read_measurements_csv(PRISMATIC, joint_types=["revolute"] * 3)
+    np.testing.assert_array_equal(revolute.q, before.q)               # bit for bit
+
+
+def test_joint_types_must_be_one_per_joint_column():
+    with pytest.raises(ValueError, match=r"line 1: expected 2 joint columns, one per joint type, got 3 "
+                                         r"\(\['q1', 'q2', 'q3'\]\)"):
+        read_measurements_csv(PRISMATIC, joint_types=RRP.joint_types[:2])
+    with pytest.raises(ValueError, match=r"'spherical' is not a valid JointType"):
+        read_measurements_csv(PRISMATIC, joint_types=["revolute", "revolute", "spherical"])
+
+
+def test_prismatic_joints_round_trip_in_the_length_unit(tmp_path):
+    mset = read_measurements_csv(PRISMATIC, joint_types=RRP.joint_types)
+    path = tmp_path / "rrp.csv"
+    write_measurements_csv(mset, path, length_unit="m", angle_unit="deg", joint_types=RRP.joint_types)
+    row = path.read_text().splitlines()[1].split(",")
+    assert float(row[3]) == pytest.approx(0.15, rel=1e-15) and float(row[1]) == pytest.approx(90.0, rel=1e-15)
+    _assert_same(mset, read_measurements_csv(path, length_unit="m", joint_types=RRP.joint_types))
+    payload = json.loads(json.dumps(measurements_to_json(mset, length_unit="m", joint_types=RRP.joint_types)))
+    assert payload["poses"][0]["q"][2] == pytest.approx(0.15, rel=1e-15)
+    _assert_same(mset, measurements_from_json(payload, joint_types=RRP.joint_types))
+
+
+def test_json_prismatic_joint_values_are_lengths():
+    payload = {"units": {"length": "mm", "angle": "deg"},
+               "poses": [{"id": "p0", "q": [90, -45, 150], "position": [1, 2, 3]}]}
+    m = measurements_from_json(payload, joint_types=RRP.joint_types)
+    np.testing.assert_array_equal(m.q[0, 2], 150.0)
+    np.testing.assert_allclose(m.q[0, :2], [np.pi / 2, -np.pi / 4], rtol=0, atol=1e-15)
+    assert m.meta["joint_types"] == ["revolute", "revolute", "prismatic"]
+    np.testing.assert_array_equal(measurements_from_json(payload).q[0], np.radians([90, -45, 150]))
+    with pytest.raises(ValueError, match=r"pose 0 \(id 'p0'\): field 'q': expected 2 joints, one per joint type, "
+                                         r"got 3"):
+        measurements_from_json(payload, joint_types=RRP.joint_types[:2])
+
+
+def test_load_dataset_takes_joint_types(tmp_path):
+    path = tmp_path / "rrp.csv"
+    path.write_text(PRISMATIC)
+    np.testing.assert_array_equal(load_dataset(path, joint_types=RRP.joint_types).q[:, 2], [150.0, 250.5])
+    six = [JointType.REVOLUTE] * 2 + [JointType.PRISMATIC] + [JointType.REVOLUTE] * 3
+    with pytest.raises(ValueError, match=r"the tracker-grid layout holds revolute joints only \(angles\), but "
+                                         r"joint\(s\) \[3\] are prismatic"):
+        load_dataset(bundled_dataset_path("ur5_grid_1000"), joint_types=six)
 
 
 def _payload(**pose_changes):
@@ -384,7 +466,7 @@ def test_read_header_fields_and_rows_are_bounded():
     assert read_header_fields("\n\n a ; b ;c\n1;2;3\n") == (3, ["a", "b", "c"])
     with pytest.raises(ValueError, match="<text>: line 1: empty file"):
         read_header_fields("\n \n")
-    with pytest.raises(ValueError, match="t.csv: line 2: the line is longer than"):
+    with pytest.raises(ValueError, match=r"t\.csv: line 2: the line is longer than"):
         read_header_fields(io.StringIO("\n" + "h" * (MAX_LINE_CHARS + 1)), name="t.csv")
     rows = read_csv_rows(io.StringIO("a,b\n\n1,2\n" + "z" * (MAX_LINE_CHARS + 5) + "\n"), name="f")
     assert next(rows) == (1, ["a", "b"]) and next(rows) == (3, ["1", "2"])
@@ -399,7 +481,8 @@ def test_read_header_fields_and_rows_are_bounded():
     ({"id": "a"}, r"dict \{'id': 'a'\}"), ("", "str ''"),
 ])
 def test_json_pose_id_must_be_a_string_or_an_integer(pid, shown):
-    with pytest.raises(ValueError, match=rf"pose 0: field 'id': expected a non-empty string or an integer, got {shown}"):
+    with pytest.raises(ValueError,
+                       match=rf"pose 0: field 'id': expected a non-empty string or an integer, got {shown}"):
         measurements_from_json(_payload(id=pid))
 
 

@@ -20,12 +20,16 @@ from robocal.io.upload import (
     read_upload_csv,
     read_upload_json,
 )
+from robocal.robot import Joint, JointType, Robot
 
 UR5 = bundled_dataset_path("ur5_grid_1000")
 WAM = bundled_dataset_path("wam_grid_215")
 UR10 = bundled_dataset_path("ur10_ipa_6d")
 SUM_SENTENCE = "position = x_t + x_dif (the nominal target plus the tracker's measured deviation)"
 DEFAULT_CSV = "id,q1,q2,q3,x,y,z\np0,10,20,30,1.5,2.5,3.5\np1,-10,0,45,4,5,6\n"
+#: an arm whose third joint is prismatic: that joint's value is a length (mm), not an angle
+RRP = Robot.from_table("RRP", "dh", [Joint(), Joint(), Joint(JointType.PRISMATIC, 0.0, 300.0)],
+                       [dict(d=300.0, alpha=np.pi / 2), dict(a=400.0), dict()])
 
 
 def upload(content: bytes | str, name: str = "upload.csv", **options):
@@ -141,6 +145,58 @@ def test_orientation_is_described():
     got = upload(text, angle_unit="deg")
     assert "orientation = (rx, ry, rz) in deg, Euler XYZ" in got.description
     assert got.measurements.has_orientation
+
+
+# --- prismatic joints ----------------------------------------------------------------------------
+
+def test_an_upload_for_a_prismatic_joint_reads_its_column_as_a_length():
+    got = upload(DEFAULT_CSV, "rrp.csv", joint_types=RRP.joint_types)
+    assert_array_equal(got.measurements.q[:, 2], [30.0, 45.0])                  # mm, as in the file
+    assert_allclose(got.measurements.q[:, :2], np.radians([[10, 20], [-10, 0]]), rtol=0, atol=1e-15)
+    assert got.description == ("default layout (recognised from the header): joints q1, q2, q3 in deg "
+                               "(prismatic q3 in mm); position = (x, y, z) in mm; pose ids from 'id'")
+    text = "pose,A,B,C,X,Y,Z\nk1,0.1,0.2,0.25,1.5,-2,0.25\n"
+    cmap = {"q": ["A", "B", "C"], "x": "X", "y": "Y", "z": "Z", "id": "pose"}
+    mapped = upload(text, columns=cmap, length_unit="m", angle_unit="rad", joint_types=RRP.joint_types)
+    assert_allclose(mapped.measurements.q[0], [0.1, 0.2, 250.0], rtol=1e-15, atol=0)
+    assert mapped.description.startswith("column map: joints A, B, C in rad (prismatic C in m); ")
+    # without joint types (a revolute robot) nothing changes
+    assert_array_equal(upload(DEFAULT_CSV).measurements.q,
+                       upload(DEFAULT_CSV, joint_types=["revolute"] * 3).measurements.q)
+    assert_allclose(upload(DEFAULT_CSV).measurements.q[:, 2], np.radians([30, 45]), rtol=0, atol=1e-15)
+
+
+def test_an_upload_needs_one_joint_type_per_joint_column():
+    with pytest.raises(MeasurementFileError, match=r"^d\.csv: line 1: expected 2 joint columns, one per joint "
+                                                   r"type, got 3") as info:
+        upload(DEFAULT_CSV, "d.csv", joint_types=RRP.joint_types[:2])
+    assert info.value.header == ("id", "q1", "q2", "q3", "x", "y", "z")
+    with pytest.raises(MeasurementFileError, match=r"expected 7 joint columns, one per joint type, got 6 "
+                                                   r"\(tracker-grid layout\)"):
+        upload(UR5.read_bytes(), joint_types=["revolute"] * 7)
+
+
+def test_a_shipped_layout_refuses_a_prismatic_joint():
+    six = [JointType.REVOLUTE] * 5 + [JointType.PRISMATIC]
+    with pytest.raises(MeasurementFileError, match=r"the tracker-grid layout holds revolute joints only "
+                                                   r"\(angles\), but joint\(s\) \[6\] are prismatic") as info:
+        upload(UR5.read_bytes(), joint_types=six)
+    assert info.value.header[:2] == ("step_order", "x_t")
+    with pytest.raises(MeasurementFileError, match=r"the ipa-6d layout holds revolute joints only"):
+        upload(UR10.read_bytes(), joint_types=six)
+    assert upload(UR5.read_bytes(), joint_types=[JointType.REVOLUTE] * 6).layout == "tracker-grid"
+
+
+def test_a_json_upload_for_a_prismatic_joint_reads_its_value_as_a_length():
+    payload = {"units": {"length": "m", "angle": "deg"},
+               "poses": [{"id": "a", "q": [10, 20, 0.03], "position": [1, 2, 3]}]}
+    got = read_upload_json(payload, joint_types=RRP.joint_types)
+    assert_allclose(got.measurements.q[0], [np.radians(10), np.radians(20), 30.0], rtol=1e-15, atol=0)
+    assert got.description.startswith("robocal JSON: positions in m, joints and rotation_rxyz in deg "
+                                       "(prismatic joints q3 in m); ")
+    with pytest.raises(MeasurementFileError, match=r"pose 0 \(id 'a'\): field 'q': expected 6 joints, one per "
+                                                   r"joint type, got 3"):
+        read_upload_json(payload, joint_types=["revolute"] * 6)
 
 
 # --- refusals ------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ per-element Python loops (math module, no numpy reductions of the code under tes
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -42,7 +43,7 @@ def _ref_stats(errors: list[list[float]]) -> dict[str, float]:
     }
     s = sorted(d)  # numpy "linear" percentile: position q·(n−1) in the sorted values
     pos = 0.95 * (n - 1)
-    lo = int(math.floor(pos))
+    lo = math.floor(pos)
     hi = min(lo + 1, n - 1)
     out["p95"] = s[lo] + (pos - lo) * (s[hi] - s[lo])
     for a, axis in enumerate("xyz"):
@@ -187,7 +188,7 @@ def test_error_stats_bad_input():
 def test_orientation_stats_angles():
     angles = [0.01, 0.02, 0.04]
     axes = [[1, 0, 0], [0, 0.6, 0.8], [0, -1, 0]]
-    rv = np.array([[a * c for c in ax] for a, ax in zip(angles, axes)])
+    rv = np.array([[a * c for c in ax] for a, ax in zip(angles, axes, strict=True)])
     s = orientation_stats(rv)
     assert s.mean == pytest.approx(sum(angles) / 3)
     assert s.max == pytest.approx(0.04)
@@ -212,7 +213,7 @@ def test_improvement_errors():
         improvement(s, s, key="median")
     with pytest.raises(ValueError, match="unknown statistic 'n'"):
         improvement(s, s, key="n")
-    with pytest.raises(ValueError, match="before.mae_y is 0"):
+    with pytest.raises(ValueError, match=r"before\.mae_y is 0"):
         improvement(s, s, key="mae_y")
 
 
@@ -449,14 +450,14 @@ def test_iso9283_rp_invariant_under_rigid_motion(seed, shift):
     R = Rotation.random(random_state=seed % 1000).as_matrix()
     a = iso9283(p, cmd, ids)
     b = iso9283(p @ R.T + shift, cmd @ R.T + shift, ids)
-    for pa, pb in zip(a.points, b.points):
+    for pa, pb in zip(a.points, b.points, strict=True):
         assert pb.AP == pytest.approx(pa.AP, rel=1e-6, abs=1e-9)
         assert pb.RP == pytest.approx(pa.RP, rel=1e-6, abs=1e-9)
 
 
 def test_public_api():
     assert set(metrics.__all__) >= {"ErrorStats", "error_stats", "iso9283", "histogram", "common_histograms"}
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'mean'"):
         error_stats(np.ones((2, 3))).mean = 0.0  # frozen
     assert isinstance(error_stats(np.ones((2, 3))), ErrorStats)
 

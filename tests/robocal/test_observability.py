@@ -127,7 +127,7 @@ def test_exact_multiple_is_redundant_with_unscaled_coefficient(M: int) -> None:
     assert red.coefficients[0] == pytest.approx(2.0, rel=1e-9)
     # the null-space report names the same dependence: Δa − 0.5·Δc = 0 direction, up to sign
     (null,) = info.null_space
-    coef = dict(zip(null.combination, null.coefficients))
+    coef = dict(zip(null.combination, null.coefficients, strict=True))
     assert set(coef) == {"a", "c"}
     assert coef["c"] / coef["a"] == pytest.approx(-0.5, rel=1e-7)
 
@@ -249,8 +249,8 @@ def test_angle_columns_are_scaled_by_one_over_L(M: int) -> None:
     assert red.coefficients[0] == pytest.approx(L, rel=1e-9)
     # the singular values are those of the *scaled* Jacobian: the scaled angle column equals c,
     # so the largest one involving c is that of [c, d, c] (independent SVD here)
-    np.testing.assert_allclose(info.singular_values[:2], np.linalg.svd(np.column_stack([c, d, c]), compute_uv=False)[:2],
-                               rtol=1e-9)
+    expected = np.linalg.svd(np.column_stack([c, d, c]), compute_uv=False)[:2]
+    np.testing.assert_allclose(info.singular_values[:2], expected, rtol=1e-9)
 
     info = analyze(J, names, is_angle, n_poses=M // 3, length_scale_mm=L, noise_mm=0.01, priority=[2, 1, 0])
     assert info.fixed == ("len",)
@@ -293,7 +293,7 @@ def test_fewer_rows_than_columns() -> None:
         w = np.abs(full)
         kept = [names[j] for j in np.argsort(-w) if w[j] > 0.05 * w.max()]
         assert list(red.combination) == kept
-        for n, c in zip(red.combination, red.coefficients):
+        for n, c in zip(red.combination, red.coefficients, strict=True):
             # solve on a generic 4 × 4 (condition ~10) vs lstsq on the same: ~1e-14 apart
             assert c == pytest.approx(full[names.index(n)], rel=1e-9)
 
@@ -332,7 +332,7 @@ def test_priority_must_be_a_permutation() -> None:
     rng = np.random.default_rng(10)
     J = rng.standard_normal((20, 3))
     for priority in ([0, 0, 1, 2], [0, 1]):
-        with pytest.raises(ValueError, match="priority must be a permutation of 0..2"):
+        with pytest.raises(ValueError, match=r"priority must be a permutation of 0\.\.2"):
             analyze(J, list("abc"), np.zeros(3, bool), n_poses=5, length_scale_mm=1e3,
                     noise_mm=0.01, priority=priority)
     with pytest.raises(ValueError, match="expected 3 names and is_angle flags for 3 columns"):
@@ -373,11 +373,11 @@ def theorem1(alpha: float, beta: float, x: float, y: float) -> dict[str, tuple[n
     Ω(δ_i) = R_iᵀ dR_i, d_i = R_iᵀ dp_i (Eqs. 4.7–4.8), i.e. [Ω(δ_i) d_i; 0 0] = B_i⁻¹·dB_i
     (the joint motion Q_i in front of B_i is constant and cancels).
     """
-    l = np.array([x, y, 0.0])
+    l_i = np.array([x, y, 0.0])
     k_a = _ry(beta).T @ E1
     k_b = E2
     z = np.zeros(3)
-    return {"alpha": (k_a, np.cross(k_a, l)), "beta": (k_b, np.cross(k_b, l)), "x": (z, E1), "y": (z, E2)}
+    return {"alpha": (k_a, np.cross(k_a, l_i)), "beta": (k_b, np.cross(k_b, l_i)), "x": (z, E1), "y": (z, E2)}
 
 
 def theorem1a(alpha: float, beta: float, gamma: float, x: float, y: float, z: float
@@ -393,12 +393,12 @@ def theorem1a(alpha: float, beta: float, gamma: float, x: float, y: float, z: fl
     "+ Al." = + Δl_n. Derived independently: with R_n = Rx(α)Ry(β)Rz(γ), R_nᵀ ∂R_n/∂α =
     Rzᵀ Ryᵀ Ω(e1) Ry Rz = Ω(Rzᵀ Ryᵀ e1), and R_nᵀ ∂(R_n l_n)/∂α = k_α × l_n — the same.
     """
-    l = np.array([x, y, z])
+    l_n = np.array([x, y, z])
     k_a = _rz(gamma).T @ _ry(beta).T @ E1
     k_b = _rz(gamma).T @ E2
     k_g = E3
     o = np.zeros(3)
-    return {"alpha": (k_a, np.cross(k_a, l)), "beta": (k_b, np.cross(k_b, l)), "gamma": (k_g, np.cross(k_g, l)),
+    return {"alpha": (k_a, np.cross(k_a, l_n)), "beta": (k_b, np.cross(k_b, l_n)), "gamma": (k_g, np.cross(k_g, l_n)),
             "x": (o, E1), "y": (o, E2), "z": (o, E3)}
 
 
@@ -421,8 +421,11 @@ def _closed_forms(robot: Robot) -> dict[str, tuple[int, np.ndarray, np.ndarray]]
 def _mcpc_robots() -> dict[str, Robot]:
     """MCPC chain pieces with generic (non-zero, non-right) angles so every Rot(·)ᵀ term matters."""
     rng = np.random.default_rng(2024)
-    frame = lambda s: dict(zip(("x", "y", "z", "rx", "ry", "rz"),  # noqa: E731
-                               np.concatenate([rng.uniform(-s, s, 3), rng.uniform(-np.pi, np.pi, 3)])))
+
+    def frame(s):
+        return dict(zip(("x", "y", "z", "rx", "ry", "rz"),
+                        np.concatenate([rng.uniform(-s, s, 3), rng.uniform(-np.pi, np.pi, 3)]), strict=True))
+
     one = Robot.from_table(
         "1R MCPC", "mcpc", [Joint()],
         [dict(alpha=0.3, beta=-0.7, x=120.0, y=-80.0),

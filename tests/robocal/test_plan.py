@@ -92,7 +92,7 @@ def test_plan_o1_matches_independent_computation(planned) -> None:
     robot, candidates, names, orientation, plans = planned
     o1, r = _o1_of_subsets(robot, candidates, names, orientation, [p.candidate_index for p in plans.values()])
     assert r <= (6 if orientation else 3) * N_POSES  # a 15-pose subset can reach full rank r
-    for (method, plan), mine in zip(plans.items(), o1):
+    for (method, plan), mine in zip(plans.items(), o1, strict=True):
         assert plan.indices["O1"] == pytest.approx(mine, rel=1e-6), method
         assert mine > 0.0
 

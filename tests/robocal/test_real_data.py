@@ -67,7 +67,7 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path):
     wrong.write_bytes(bundled_dataset_path("wam_grid_215").read_bytes())
     out = subprocess.run([sys.executable, "-m", "robocal.cli", "identify", "ur5", str(wrong)],
                          capture_output=True, text=True)
-    assert out.returncode == 2 and "6 joints" in out.stderr and "7 joint columns" in out.stderr
+    assert out.returncode == 2 and "expected 6 joint columns" in out.stderr and "got 7" in out.stderr
     out = subprocess.run([sys.executable, "-m", "robocal.cli", "identify", "no_such_robot", str(wrong)],
                          capture_output=True, text=True)
     assert out.returncode == 2 and "no_such_robot" in out.stderr

@@ -184,7 +184,7 @@ def test_progress_and_cancel(rs010n):
     nominal, ident, valid = rs010n
     seen: list[float] = []
     run_result(nominal, ident, valid, "full", callback=lambda f, m: seen.append(f))
-    assert 0.02 <= min(seen) and seen[-2] == pytest.approx(0.90) and seen[-1] == pytest.approx(0.92)
+    assert min(seen) >= 0.02 and seen[-2] == pytest.approx(0.90) and seen[-1] == pytest.approx(0.92)
     with pytest.raises(Cancelled):
         run_result(nominal, ident, valid, "full", callback=lambda f, m: f < 0.5)
     with pytest.raises(ValueError, match="unknown scheme 'magic'"):

@@ -96,7 +96,8 @@ M_RAD = {
     **MM_DEG,
     "units": {"length": "m", "angle": "rad"},
     "joints": [{"type": "revolute", "limits": [-170 * D2R, 170 * D2R]}, {"type": "prismatic", "limits": [0, 0.25]}],
-    "links": [{"theta": 10 * D2R, "d": 0.4, "a": 0.25, "alpha": np.pi / 2}, {"theta": 0, "d": 0.03, "a": 0, "alpha": 0}],
+    "links": [{"theta": 10 * D2R, "d": 0.4, "a": 0.25, "alpha": np.pi / 2},
+              {"theta": 0, "d": 0.03, "a": 0, "alpha": 0}],
     "base": {"z": 0.8, "rz": np.pi / 4}, "tool": {"z": 0.12},
 }
 

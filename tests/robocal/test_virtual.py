@@ -96,7 +96,7 @@ def test_perturb_per_name_overrides_and_restriction() -> None:
     others = np.ones(robot.n_params, dtype=bool)
     others[robot.indices(names)] = False
     assert (errs[:, others] == 0.0).all()  # untouched parameters stay exactly nominal
-    sd = dict(zip(names, errs[:, robot.indices(names)].std(axis=0)))
+    sd = dict(zip(names, errs[:, robot.indices(names)].std(axis=0), strict=True))
     # 2000 draws: standard error 1.6 %, so 6 % is ~4 sigma.
     np.testing.assert_allclose([sd["d_off[4]"], sd["beta[2]"], sd["tool.z"], sd["theta_off[2]"]],
                                [2.0, 1e-4, 0.1, DEFAULT_SIGMA[1]], rtol=0.06)
@@ -187,7 +187,7 @@ def test_instrument_validation() -> None:
         Instrument("camera", "gaussian", 0.1, 0.0)
     with pytest.raises(ValueError, match="expected noise 'gaussian' or 'uniform', got 'laplace'"):
         Instrument("pose", "laplace", 0.1, 0.0)
-    with pytest.raises(ValueError, match="expected position_sigma_mm finite and >= 0, got -0.1"):
+    with pytest.raises(ValueError, match=r"expected position_sigma_mm finite and >= 0, got -0\.1"):
         Instrument("pose", "gaussian", -0.1, 0.0)
     with pytest.raises(FrozenInstanceError):
         SEED000_POSE.position_sigma_mm = 1.0  # type: ignore[misc]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import shutil
 from collections import Counter
 from pathlib import Path
+from tempfile import SpooledTemporaryFile
 
 from fastapi import APIRouter, Request, status
 from fastapi.concurrency import run_in_threadpool
@@ -24,16 +25,18 @@ from ...schemas.campaigns import CampaignRead
 from ...schemas.jobs import JobRead
 from ...services import camera as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..openapi import Responses
 from ..params import CampaignIdPath
 from ..routing import IdRoute
 from ..uploads import LimitedMultiPart, display_name, parse_multipart
 
 router = APIRouter(route_class=IdRoute, tags=["camera"])
 
-_NOT_FOUND = {404: {"description": "unknown campaign id"}}
+_NOT_FOUND: Responses = {404: {"description": "unknown campaign id"}}
 _JSON_HELP = "JSON text (or a small .json file part)"
 _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
-    "multipart/form-data": {"schema": {"type": "object", "additionalProperties": False, "required": ["images", "joints", "board"], "properties": {
+    "multipart/form-data": {"schema": {
+        "type": "object", "additionalProperties": False, "required": ["images", "joints", "board"], "properties": {
         "images": {"type": "string", "format": "binary", "description": "zip of the campaign's image files"},
         "joints": {"type": "string", "format": "binary",
                    "description": "joint table CSV: image,q1_deg,…,qN_deg (or plain q1..qN with joint_unit)"},
@@ -72,10 +75,11 @@ class _ScratchMultiPart(LimitedMultiPart):
             raise BadInput(f"{name}: given twice; expected one file part of that name")
         self.seen.add(name)
         spooled = part.file.file
+        assert isinstance(spooled, SpooledTemporaryFile), "Starlette's parser spools each file part"
         self._files_to_close_on_error.remove(spooled)
         spooled.close()
-        handle = open(self.folder / service.FILE_PARTS[name], "xb")
-        self._files_to_close_on_error.append(handle)
+        handle = open(self.folder / service.FILE_PARTS[name], "xb")  # noqa: SIM115 — the form closes it (or the parser, on an error)
+        self._files_to_close_on_error.append(handle)  # type: ignore[arg-type]  # Starlette types the list as spooled files; it only closes them
         part.file.file = handle
 
 

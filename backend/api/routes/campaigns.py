@@ -30,13 +30,14 @@ from ...services import iso9283 as iso
 from ...services import simulate as simulation
 from ...services import uploads
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..openapi import Responses
 from ..params import CampaignIdPath, RobotIdQuery, RunIdQuery
 from ..routing import IdRoute
 from ..uploads import CSV_FORM_FIELDS, CSV_FORM_SCHEMA, csv_form, display_name, read_form, read_json
 
 router = APIRouter(route_class=IdRoute, tags=["campaigns"])
 
-_NOT_FOUND = {404: {"description": "unknown campaign id"}}
+_NOT_FOUND: Responses = {404: {"description": "unknown campaign id"}}
 
 _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
     "multipart/form-data": CSV_FORM_SCHEMA,

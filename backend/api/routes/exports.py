@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, UploadFile
 from fastapi.responses import PlainTextResponse
 
 from ...services import exports as service
 from ..deps import SessionDep, SettingsDep, WriteGuard
+from ..openapi import Responses
 from ..params import RunIdPath
 from ..routing import IdRoute
 
 router = APIRouter(route_class=IdRoute, tags=["exports"])
 
-_NOT_READY = {404: {"description": "unknown run id"}, 409: {"description": "the run has no result yet"}}
+_NOT_READY: Responses = {404: {"description": "unknown run id"}, 409: {"description": "the run has no result yet"}}
 
 
 class CsvResponse(PlainTextResponse):
@@ -45,8 +46,9 @@ def controller_table(run_id: RunIdPath, session: SessionDep) -> CsvResponse:
              responses={**_NOT_READY, 413: {"description": "upload too large"},
                         422: {"description": "bad CSV or units (names line and column)"}})
 def compensated_targets(run_id: RunIdPath, session: SessionDep, settings: SettingsDep,
-                        file: UploadFile = File(description="CSV id,x,y,z,rx,ry,rz (R = Rx·Ry·Rz)"),
-                        length_unit: str = Form("mm"), angle_unit: str = Form("deg")) -> CsvResponse:
+                        file: Annotated[UploadFile, File(description="CSV id,x,y,z,rx,ry,rz (R = Rx·Ry·Rz)")],
+                        length_unit: Annotated[str, Form()] = "mm",
+                        angle_unit: Annotated[str, Form()] = "deg") -> CsvResponse:
     """Targets to command a controller running the nominal model so that the calibrated
     robot lands on them; answer CSV `id,x,y,z,rx,ry,rz,converged` in the declared units."""
     text = service.compensated_targets(session, settings=settings, run_id=run_id, file=file.file,

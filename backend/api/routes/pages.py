@@ -18,8 +18,8 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse, HTMLResponse
 from fastapi.templating import Jinja2Templates
 
-from robocal_workbench.frontend import TEMPLATES_DIR
 from robocal.schemes import SCHEMES
+from robocal_workbench.frontend import TEMPLATES_DIR  # type: ignore[import-not-found]  # editable install: mypy cannot follow its import hook
 
 from ..params import CampaignIdPath, RobotIdPath, RunIdPath
 from ..routing import IdRoute

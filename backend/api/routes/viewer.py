@@ -15,6 +15,7 @@ from pydantic import BaseModel, Field
 from ...core.config import Settings
 from ...schemas.common import REQUEST_CONFIG, RowId
 from ..deps import SettingsDep, WriteGuard
+from ..openapi import Responses
 from ..routing import IdRoute
 
 router = APIRouter(route_class=IdRoute, tags=["viewer"])
@@ -39,8 +40,8 @@ class ViewerSelection(BaseModel):
     run_id: RowId = Field(description="a finished run")
 
 
-_RESPONSES = {404: {"description": "unknown run id"}, 409: {"description": "the run has no result yet"},
-              503: {"description": "the viewer is off or failed to start"}}
+_RESPONSES: Responses = {404: {"description": "unknown run id"}, 409: {"description": "the run has no result yet"},
+                         503: {"description": "the viewer is off or failed to start"}}
 
 
 @router.get("/api/viewer", summary="The 3D viewer's address", response_model=ViewerLocation,

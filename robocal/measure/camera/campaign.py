@@ -25,16 +25,19 @@ import os
 import re
 import tempfile
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Sequence
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from ...io.archive import ZipLimits, extract_zip
-from ...io.csvtable import read_csv_table
-from ...units import ANGLE_UNITS, LENGTH_UNITS, angle_scale, scale_for
+from ...io.csvtable import Source, read_csv_table
+from ...typing import ArrayLike, FloatArray
+from ...units import ANGLE_UNITS, LENGTH_UNITS, Quantity, angle_scale, scale_for
 from ..sets import MeasurementSet
 from .board import Board, Detection, DetectionStatus
 from .model import CameraIntrinsics
@@ -57,7 +60,7 @@ class ImageRecord:
     """
 
     name: str
-    q: np.ndarray
+    q: FloatArray
     status: DetectionStatus
     reason: str = ""
     detection: Detection | None = None
@@ -70,7 +73,7 @@ class CameraCampaign:
 
     records: tuple[ImageRecord, ...]
     unlisted: tuple[str, ...] = ()
-    meta: dict = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> tuple[ImageRecord, ...]:
@@ -88,7 +91,7 @@ class CameraCampaign:
         out["unlisted"] = len(self.unlisted)
         return out
 
-    def report(self) -> list[dict]:
+    def report(self) -> list[dict[str, Any]]:
         """One row per listed image: name, status, reason, reprojection RMS (px, ok images)."""
         return [{"image": r.name, "status": r.status.value, "reason": r.reason,
                  "rms_px": None if r.pose is None else r.pose.rms_px} for r in self.records]
@@ -102,11 +105,12 @@ class CameraCampaign:
         good = self.ok
         if not good:
             raise ValueError(f"no usable image in the campaign: {self.counts()}")
-        return camera_measurements(np.stack([r.q for r in good]), [r.pose for r in good],
-                                   ids=[r.name for r in good], meta=self.meta)
+        poses = [r.pose for r in good if r.pose is not None]
+        assert len(poses) == len(good), "an ok image has its board pose"
+        return camera_measurements(np.stack([r.q for r in good]), poses, ids=[r.name for r in good], meta=self.meta)
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
+def read_image(path: str | os.PathLike[str]) -> NDArray[np.uint8]:
     """An image file as an 8-bit grey array (H, W).
 
     Raises:
@@ -128,14 +132,14 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     if img is None:
         raise ValueError(f"cannot decode image file {p.name!r} ({data.size} bytes): not an image "
                          f"format OpenCV reads, or the file is truncated/corrupt")
-    return img
+    return np.asarray(img, dtype=np.uint8)   # IMREAD_GRAYSCALE decodes to 8 bits: no copy
 
 
 _UNIT_SUFFIX = re.compile(r"^(?:q|joint_?)(\d+)(?:_([a-z]+))?$", re.IGNORECASE)
 
 
-def read_joint_table(source, *, joint_unit: str | None = None, image_column: str = "image",
-                     n_joints: int | None = None) -> tuple[list[str], np.ndarray]:
+def read_joint_table(source: Source, *, joint_unit: str | None = None, image_column: str = "image",
+                     n_joints: int | None = None) -> tuple[list[str], FloatArray]:
     """(image names, q (N, n_joints) rad/mm) from a joint CSV (see the module docstring).
 
     Raises:
@@ -150,7 +154,8 @@ def read_joint_table(source, *, joint_unit: str | None = None, image_column: str
         if m:
             joints[int(m.group(1))] = (h, m.group(2))
     if not joints or sorted(joints) != list(range(1, len(joints) + 1)):
-        raise ValueError(f"{table.source}: expected joint columns q1..qN (e.g. q1_deg), got header {list(table.header)}")
+        raise ValueError(f"{table.source}: expected joint columns q1..qN (e.g. q1_deg), "
+                         f"got header {list(table.header)}")
     if n_joints is not None and len(joints) != n_joints:
         raise ValueError(f"{table.source}: expected {n_joints} joint columns, got {len(joints)}")
     cols = []
@@ -160,7 +165,7 @@ def read_joint_table(source, *, joint_unit: str | None = None, image_column: str
         if unit is None:
             raise ValueError(f"{table.source}: column {col!r} declares no unit: name it {col}_deg / {col}_rad "
                              f"or pass joint_unit")
-        kind = "angle" if unit in ANGLE_UNITS else "length" if unit in LENGTH_UNITS else None
+        kind: Quantity | None = "angle" if unit in ANGLE_UNITS else "length" if unit in LENGTH_UNITS else None
         if kind is None:
             raise ValueError(f"{table.source}: column {col!r}: unknown unit {unit!r}, expected one of "
                              f"{sorted(ANGLE_UNITS) + sorted(LENGTH_UNITS)}")
@@ -168,7 +173,7 @@ def read_joint_table(source, *, joint_unit: str | None = None, image_column: str
     return names, np.column_stack(cols)
 
 
-def safe_extract(archive: str | os.PathLike, destination: str | os.PathLike, *,
+def safe_extract(archive: str | os.PathLike[str], destination: str | os.PathLike[str], *,
                  max_unzipped_bytes: int = MAX_UNZIPPED_BYTES) -> list[Path]:
     """Extract a zip into `destination` with robocal's `extract_zip` (see `robocal.io.archive`:
     names, member count, sizes and compression ratio, encryption and methods, CRC).
@@ -184,7 +189,7 @@ def safe_extract(archive: str | os.PathLike, destination: str | os.PathLike, *,
     return list(extract_zip(archive, destination, limits=limits, label=f"campaign archive {str(archive)!r}").files)
 
 
-def measure_image(name: str, q: np.ndarray, image: np.ndarray | None, board: Board,
+def measure_image(name: str, q: FloatArray, image: NDArray[np.uint8] | None, board: Board,
                   intrinsics: CameraIntrinsics, *, max_rms_px: float = 1.0, reason: str = "") -> ImageRecord:
     """Detect the board and estimate its pose in one image (None: unreadable, with `reason`)."""
     if image is None:
@@ -196,6 +201,7 @@ def measure_image(name: str, q: np.ndarray, image: np.ndarray | None, board: Boa
     det = board.detect(image)
     if not det.found:
         return ImageRecord(name, q, det.status, det.reason, det)
+    assert det.image_points is not None, "an ok detection has its points"
     try:
         pose = estimate_board_pose(intrinsics, board.object_points(), det.image_points, max_rms_px=max_rms_px)
     except PoseError as exc:
@@ -203,10 +209,10 @@ def measure_image(name: str, q: np.ndarray, image: np.ndarray | None, board: Boa
     return ImageRecord(name, q, DetectionStatus.OK, "", det, pose)
 
 
-def import_campaign(source: str | os.PathLike, board: Board, intrinsics: CameraIntrinsics, *,
-                    joints: str | os.PathLike = "joints.csv", joint_unit: str | None = None,
+def import_campaign(source: str | os.PathLike[str], board: Board, intrinsics: CameraIntrinsics, *,
+                    joints: str | os.PathLike[str] = "joints.csv", joint_unit: str | None = None,
                     n_joints: int | None = None, max_rms_px: float = 1.0,
-                    extract_to: str | os.PathLike | None = None) -> CameraCampaign:
+                    extract_to: str | os.PathLike[str] | None = None) -> CameraCampaign:
     """Import a flange-camera campaign from a folder or a .zip.
 
     Args:
@@ -234,8 +240,8 @@ def import_campaign(source: str | os.PathLike, board: Board, intrinsics: CameraI
         return _import_folder(Path(dest), *options)
 
 
-def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joints, joint_unit, n_joints,
-                   max_rms_px: float, origin: Path) -> CameraCampaign:
+def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joints: str | os.PathLike[str],
+                   joint_unit: str | None, n_joints: int | None, max_rms_px: float, origin: Path) -> CameraCampaign:
     table = Path(joints)
     if not table.is_absolute() and (folder / table).is_file():
         table = folder / table
@@ -243,13 +249,15 @@ def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joi
         raise ValueError(f"joint table {str(joints)!r} not found in {str(origin)!r} or as a path")
     names, q = read_joint_table(table, joint_unit=joint_unit, n_joints=n_joints)
     records = []
-    for name, qk in zip(names, q):
+    for name, qk in zip(names, q, strict=True):
         path = (folder / name).resolve()
         if not path.is_relative_to(folder.resolve()):
-            records.append(ImageRecord(name, qk, DetectionStatus.MISSING, f"image name {name!r} points outside the campaign"))
+            records.append(ImageRecord(name, qk, DetectionStatus.MISSING,
+                                       f"image name {name!r} points outside the campaign"))
             continue
         if not path.is_file():
-            records.append(ImageRecord(name, qk, DetectionStatus.MISSING, f"image file {name!r} is not in the campaign"))
+            records.append(ImageRecord(name, qk, DetectionStatus.MISSING,
+                                       f"image file {name!r} is not in the campaign"))
             continue
         try:
             image, why = read_image(path), ""
@@ -264,8 +272,8 @@ def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joi
     return CameraCampaign(tuple(records), tuple(n for n in found if n not in listed), meta)
 
 
-def write_campaign(folder: str | os.PathLike, names: Sequence[str], images: Sequence[np.ndarray | bytes],
-                   q: np.ndarray, *, joint_unit: str = "deg") -> Path:
+def write_campaign(folder: str | os.PathLike[str], names: Sequence[str], images: Sequence[NDArray[np.uint8] | bytes],
+                   q: ArrayLike, *, joint_unit: str = "deg") -> Path:
     """Write images (arrays as PNG, or raw bytes as given) and `joints.csv` (q rad → joint_unit).
 
     Returns:
@@ -275,15 +283,17 @@ def write_campaign(folder: str | os.PathLike, names: Sequence[str], images: Sequ
     out.mkdir(parents=True, exist_ok=True)
     q = np.asarray(q, dtype=float)
     if len(names) != len(images) or q.shape[0] != len(names):
-        raise ValueError(f"expected as many names, images and joint rows, got {len(names)}, {len(images)}, {q.shape[0]}")
+        raise ValueError(f"expected as many names, images and joint rows, "
+                         f"got {len(names)}, {len(images)}, {q.shape[0]}")
     scale = angle_scale(joint_unit)
-    for name, img in zip(names, images):
+    for name, img in zip(names, images, strict=True):
         if isinstance(img, (bytes, bytearray)):
             (out / name).write_bytes(bytes(img))
         elif not cv2.imwrite(str(out / name), img):
             raise ValueError(f"could not write image {name!r}")
     header = ["image"] + [f"q{j + 1}_{joint_unit}" for j in range(q.shape[1])]
-    lines = [",".join(header)] + [",".join([n] + [repr(float(v)) for v in row / scale]) for n, row in zip(names, q)]
+    lines = [",".join(header)] + [",".join([n] + [repr(float(v)) for v in row / scale])
+                                  for n, row in zip(names, q, strict=True)]
     path = out / "joints.csv"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
