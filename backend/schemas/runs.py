@@ -71,7 +71,9 @@ VALIDATION_KEY = ("equal for runs validated on the same poses with the same nomi
                   "the runs `GET /api/runs/compare` accepts together; null until the run succeeded")
 
 
-class RunRead(BaseModel):
+class RunFields(BaseModel):
+    """What every answer about a run carries (`RunRead` adds the result, `RunSummary` its summary)."""
+
     id: int
     robot_id: int
     campaign_id: int
@@ -84,21 +86,28 @@ class RunRead(BaseModel):
     created_at: UtcDatetime
     finished_at: UtcDatetime | None
     validation_key: str | None = Field(description=VALIDATION_KEY)
+
+    @staticmethod
+    def fields_of(run: RunRow) -> dict[str, Any]:
+        """The row's fields as the API shows them (status is its job's), but the validation key."""
+        split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
+                 if run.split_fraction is not None else None)
+        return {"id": run.id, "robot_id": run.robot_id, "campaign_id": run.campaign_id,
+                "validation_campaign_id": run.validation_campaign_id, "split": split, "scheme": run.scheme,
+                "options": dict(run.options or {}), "status": run.job.status if run.job is not None else None,
+                "job_id": run.job_id, "created_at": run.created_at, "finished_at": run.finished_at}
+
+
+class RunRead(RunFields):
     result: RunResultDict | None = Field(description="null until the job succeeded: robocal's run result "
                                                      "(`RunResult` in the OpenAPI document), mm / deg")
 
     @classmethod
     def from_row(cls, run: RunRow) -> RunRead:
-        """The run as the API shows it: status is its job's, the result (as stored) only once succeeded."""
-        status = run.job.status if run.job is not None else None
-        split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
-                 if run.split_fraction is not None else None)
-        result = run.result if status is JobStatus.SUCCEEDED else None
-        return cls(id=run.id, robot_id=run.robot_id, campaign_id=run.campaign_id,
-                   validation_campaign_id=run.validation_campaign_id, split=split, scheme=run.scheme,
-                   options=dict(run.options or {}), status=status, job_id=run.job_id,
-                   created_at=run.created_at, finished_at=run.finished_at,
-                   validation_key=None if result is None else _summary(run).validation_key,
+        """The run as the API shows it: the result (as stored) only once its job succeeded."""
+        fields = cls.fields_of(run)
+        result = run.result if fields["status"] is JobStatus.SUCCEEDED else None
+        return cls(**fields, validation_key=None if result is None else _summary(run).validation_key,
                    result=result)
 
 
@@ -151,38 +160,21 @@ def _summary(run: RunRow) -> ResultSummary:
     return ResultSummary.of(Result.from_dict(run.result))  # type: ignore[arg-type]  # a stored RunResultDict
 
 
-class RunSummary(BaseModel):
-    """A run in a listing: the fields of `RunRead` with `summary` in place of `result`
-    (read the whole result with `GET /api/runs/{id}`)."""
+class RunSummary(RunFields):
+    """A run in a listing: `RunRead`'s fields with `summary` in place of `result` (read the
+    whole result with `GET /api/runs/{id}`)."""
 
-    id: int
-    robot_id: int
-    campaign_id: int
-    validation_campaign_id: int | None
-    split: SplitSpec | None
-    scheme: str
-    options: dict[str, Any]
-    status: JobStatus | None
-    job_id: int | None
-    created_at: UtcDatetime
-    finished_at: UtcDatetime | None
-    validation_key: str | None = Field(description=VALIDATION_KEY)
     summary: ResultSummary | None = Field(description="null until the job succeeded")
 
     @classmethod
     def from_row(cls, run: RunRow, *, include_parameters: bool = False) -> RunSummary:
         """The run as a listing shows it, from its stored summary (the result is not read)."""
-        status = run.job.status if run.job is not None else None
-        split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
-                 if run.split_fraction is not None else None)
-        summary = _summary(run) if status is JobStatus.SUCCEEDED and (run.summary or run.result) else None
+        fields = cls.fields_of(run)
+        succeeded = fields["status"] is JobStatus.SUCCEEDED
+        summary = _summary(run) if succeeded and (run.summary or run.result) else None
         if summary is not None and not include_parameters:
             summary.parameters = None
-        return cls(id=run.id, robot_id=run.robot_id, campaign_id=run.campaign_id,
-                   validation_campaign_id=run.validation_campaign_id, split=split, scheme=run.scheme,
-                   options=dict(run.options or {}), status=status, job_id=run.job_id,
-                   created_at=run.created_at, finished_at=run.finished_at,
-                   validation_key=None if summary is None else summary.validation_key, summary=summary)
+        return cls(**fields, validation_key=None if summary is None else summary.validation_key, summary=summary)
 
 
 class RunCreated(BaseModel):

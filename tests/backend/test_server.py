@@ -36,7 +36,7 @@ from robocal.measure.virtual import Instrument, measure, perturb, sample_joints
 from robocal.report import validation_stats
 from robocal.schemes import run_scheme
 from tests.support import free_port as _free_port
-from tests.support import robocal_command
+from tests.support import robocal_command, wait_healthy
 
 UR5_CSV = bundled_dataset_path("ur5_grid_1000")
 TOOL = {"x": 0.0, "y": 0.0, "z": 31.0, "rx": 0.0, "ry": 0.0, "rz": 0.0}
@@ -48,10 +48,8 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 
 def _env(data_dir: Path, **extra: str) -> dict[str, str]:
     """The test servers' environment: no demo (its runs would occupy the solver), and a short
-    stale limit so that recovery after a kill takes seconds. The limit must stay above the
-    time from a claim to the first heartbeat of a freshly spawned solver process (interpreter
-    start plus imports, 1.5-2.5 s on this 2-core machine): below that a healthy job is
-    'recovered' while it starts."""
+    stale limit so that recovery after a kill takes seconds (a solver still spawning is covered
+    by the dispatcher until its first beat, so the limit need not exceed the spawn time)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOCAL_")}
     env.update(ROBOCAL_DATA_DIR=str(data_dir), ROBOCAL_SEED_DEMO="false", ROBOCAL_HEARTBEAT_SECONDS="0.25",
                ROBOCAL_STALE_AFTER_SECONDS="5", OPENBLAS_NUM_THREADS="1")
@@ -110,17 +108,7 @@ class Server(Proc):
                          _env(data_dir, **env), log)
 
     def wait_healthy(self, timeout: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if not self.alive():
-                raise AssertionError(f"robocal serve exited with {self.popen.returncode}:\n{self.output()[-4000:]}")
-            try:
-                if httpx.get(f"{self.url}/api/health", timeout=2).json() == {"status": "ok"}:
-                    return
-            except (httpx.HTTPError, ValueError):
-                pass
-            time.sleep(0.2)
-        raise AssertionError(f"no /api/health answer in {timeout} s:\n{self.output()[-4000:]}")
+        wait_healthy(self.url, self.popen, self.output, timeout)
 
 
 @contextmanager

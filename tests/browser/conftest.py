@@ -20,7 +20,6 @@ import contextlib
 import os
 import signal
 import subprocess
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +27,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.support import free_port, robocal_command
+from tests.support import free_port, robocal_command, wait_healthy
 
 CHROMIUM = Path(os.environ.get("ROBOCAL_CHROMIUM", "/usr/bin/chromium"))   # Debian's; override for odd layouts
 REQUIRE_ENV = "ROBOCAL_REQUIRE_BROWSER"
@@ -121,17 +120,7 @@ class Workbench:
         return ports
 
     def wait_healthy(self, timeout: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.popen.poll() is not None:
-                raise AssertionError(f"robocal serve exited with {self.popen.returncode}:\n{self.output()[-4000:]}")
-            try:
-                if httpx.get(f"{self.url}/api/health", timeout=2).json() == {"status": "ok"}:
-                    return
-            except (httpx.HTTPError, ValueError):
-                pass
-            time.sleep(0.2)
-        raise AssertionError(f"no /api/health answer from {self.url} in {timeout} s:\n{self.output()[-4000:]}")
+        wait_healthy(self.url, self.popen, self.output, timeout)
 
     def stop(self) -> None:
         """SIGTERM (as systemd or docker do), then SIGKILL of whatever is left of the group."""
