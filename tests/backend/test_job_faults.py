@@ -132,7 +132,7 @@ def process_state(pid: int) -> str:
     """'gone', or the /proc state letter (R, S, T stopped, Z exited but not yet reaped)."""
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
+    except (FileNotFoundError, ProcessLookupError):   # gone before the open, or between open and read
         return "gone"
 
 
