@@ -26,6 +26,7 @@ from .models.dh import add_dh_links
 from .models.dh import link_parameter_names as dh_link_names
 from .models.mcpc import add_mcpc_links
 from .models.mcpc import link_parameter_names as mcpc_link_names
+from .models.urdf import ORIGIN_KEYS, UrdfJoint, add_urdf_links, check_structure, origin_parameter_names
 from .typing import ArrayLike, BoolArray, FloatArray, IntArray
 
 
@@ -33,6 +34,7 @@ class Convention(str, Enum):  # noqa: UP042 — StrEnum would change str() and f
     DH = "dh"
     MDH = "mdh"
     MCPC = "mcpc"
+    URDF = "urdf"  # the joints of a URDF serial chain (robocal.models.urdf, robocal.io.urdf)
 
 
 class JointType(str, Enum):  # noqa: UP042 — StrEnum would change str() and f-strings to the bare value
@@ -54,18 +56,24 @@ class Joint:
             raise ValueError(f"joint limits must be finite with lower < upper, got [{self.lower}, {self.upper}]")
 
 
+# the controller profile of a robot that names none (`robocal.controllers`): a plain DH table
+DEFAULT_CONTROLLER = "dh-table"
+
+
 def seed002_compensable(n_joints: int) -> tuple[str, ...]:
     """The 10 controller-compensable parameters of seed 002: θ1…θ6 offsets, d4, a1…a3."""
     return tuple(f"theta_off[{i}]" for i in range(1, n_joints + 1)) + ("d[4]", "a[1]", "a[2]", "a[3]")
 
 
-def _compile(convention: Convention, joint_types: tuple[str, ...], beta_joints: tuple[int, ...]
-             ) -> tuple[ParameterLayout, Chain, tuple[str, ...]]:
+def _compile(convention: Convention, joint_types: tuple[str, ...], beta_joints: tuple[int, ...],
+             urdf_joints: tuple[UrdfJoint, ...] = ()) -> tuple[ParameterLayout, Chain, tuple[str, ...]]:
     builder = ChainBuilder(len(joint_types))
     builder.frame("base")
     builder.mark("base")
     if convention is Convention.MCPC:
         add_mcpc_links(builder, joint_types)
+    elif convention is Convention.URDF:
+        add_urdf_links(builder, urdf_joints)
     else:
         add_dh_links(builder, joint_types, beta_joints if convention is Convention.MDH else ())
     builder.mark("flange")
@@ -83,9 +91,14 @@ class Robot:
         convention: DH, MDH (Hayati β on `beta_joints`) or MCPC.
         joints: joint types and limits.
         params: (P,) parameter vector aligned with `param_names` (mm / rad).
-        compensable: names of the parameters the controller accepts (D-10/T-10 set).
+        compensable: names of the parameters the controller accepts (the D-n/T-n set); the
+            source of truth for the controller profile's set, which it must be able to hold.
         beta_joints: 1-based joints carrying a Hayati β (MDH only).
         meta: provenance (source, notes).
+        urdf_joints: the URDF joints of the serial chain, root to TCP link, fixed ones
+            included (URDF only); the movable ones are `joints`, in the same order.
+        controller: name of the controller profile that takes this robot's calibration
+            (`robocal.controllers`: "ur", "seed002", "dh-table", …; default "dh-table").
         chain: the compiled chain (derived from convention, joints and beta_joints).
         frame_names: names of the chain's marked frames, in `Chain.frame_ends` order.
     """
@@ -97,6 +110,8 @@ class Robot:
     compensable: tuple[str, ...] = ()
     beta_joints: tuple[int, ...] = ()
     meta: Mapping[str, Any] = field(default_factory=dict)
+    urdf_joints: tuple[UrdfJoint, ...] = ()
+    controller: str = DEFAULT_CONTROLLER
     chain: Chain = field(init=False, repr=False)
     frame_names: tuple[str, ...] = field(init=False, repr=False)
     _layout: ParameterLayout = field(init=False, repr=False)
@@ -113,8 +128,14 @@ class Robot:
             raise ValueError(f"beta joints are only valid for MDH, got {self.beta_joints} for {self.convention.value}")
         if any(b < 1 or b > n for b in self.beta_joints):
             raise ValueError(f"beta joints must lie in 1..{n}, got {self.beta_joints}")
+        object.__setattr__(self, "urdf_joints", tuple(self.urdf_joints))
+        if (self.convention is Convention.URDF) != bool(self.urdf_joints):
+            raise ValueError(f"urdf_joints are required for a urdf robot and only valid for one, got "
+                             f"{len(self.urdf_joints)} for {self.convention.value}")
+        if self.convention is Convention.URDF:
+            check_structure(self.urdf_joints, tuple(j.type.value for j in self.joints))
         layout, chain, frame_names = _compile(
-            self.convention, tuple(j.type.value for j in self.joints), self.beta_joints)
+            self.convention, tuple(j.type.value for j in self.joints), self.beta_joints, self.urdf_joints)
         params = np.array(self.params, dtype=float)
         if params.shape != (len(layout.names),):
             raise ValueError(f"expected {len(layout.names)} parameters for this structure, got shape {params.shape}")
@@ -132,6 +153,8 @@ class Robot:
         if unknown:
             raise ValueError(f"unknown compensable parameter(s) {unknown}")
         object.__setattr__(self, "meta", dict(self.meta))
+        if not isinstance(self.controller, str) or not self.controller:
+            raise ValueError(f"controller: expected a controller profile name, got {self.controller!r}")
 
     # --- construction -------------------------------------------------------------------
     @classmethod
@@ -147,18 +170,23 @@ class Robot:
         compensable: Iterable[str] | None = None,
         beta_joints: Iterable[int] = (),
         meta: Mapping[str, Any] | None = None,
+        urdf_joints: Sequence[UrdfJoint] = (),
     ) -> Robot:
         """Build a robot from a link table in internal units (mm, rad).
 
         DH/MDH rows: `theta` (offset), `d`, `a`, `alpha`, and `beta` on MDH β joints.
         MCPC rows 0…n−1: `alpha`, `beta`, `x`, `y`; row n: `alpha`, `beta`, `gamma`, `x`, `y`, `z`.
+        URDF rows, one per URDF joint of `urdf_joints`: the origin `x`, `y`, `z`, `roll`, `pitch`, `yaw`.
         Missing keys default to 0; unknown keys raise ValueError.
         """
         convention = Convention(convention)
         joints = tuple(joints)
         n = len(joints)
         beta_joints = tuple(beta_joints)
+        urdf_joints = tuple(urdf_joints)
         expected_rows = n + 1 if convention is Convention.MCPC else n
+        if convention is Convention.URDF:
+            expected_rows = len(urdf_joints)
         if len(links) != expected_rows:
             raise ValueError(f"expected {expected_rows} link rows for a {n}-joint {convention.value} robot, "
                              f"got {len(links)}")
@@ -167,6 +195,8 @@ class Robot:
             if convention is Convention.MCPC:
                 names = mcpc_link_names(r, n)
                 keys = tuple(nm.split("[")[0] for nm in names)
+            elif convention is Convention.URDF:
+                names, keys = origin_parameter_names(urdf_joints[r].name), ORIGIN_KEYS
             else:
                 i = r + 1
                 prismatic = joints[r].type is JointType.PRISMATIC or joints[r].type == "prismatic"
@@ -186,14 +216,15 @@ class Robot:
             for comp in comps:
                 values[f"{prefix}.{comp}"] = float(frame.get(comp, 0.0))
         layout, _, _ = _compile(convention, tuple(JointType(j.type).value for j in joints),
-                                beta_joints if convention is Convention.MDH else ())
+                                beta_joints if convention is Convention.MDH else (), urdf_joints)
         params = np.array([values[nm] for nm in layout.names])
         if compensable is None:
             all_revolute = all(JointType(j.type) is JointType.REVOLUTE for j in joints)
-            seed002_shape = convention is not Convention.MCPC and n == 6 and all_revolute
+            seed002_shape = convention in (Convention.DH, Convention.MDH) and n == 6 and all_revolute
             compensable = seed002_compensable(n) if seed002_shape else ()
         return cls(name=name, convention=convention, joints=joints, params=params,
-                   compensable=tuple(compensable), beta_joints=beta_joints, meta=meta or {})
+                   compensable=tuple(compensable), beta_joints=beta_joints, meta=meta or {},
+                   urdf_joints=urdf_joints)
 
     # --- parameter table ------------------------------------------------------------------
     @property
@@ -294,7 +325,8 @@ class Robot:
         else:
             params = np.array(values, dtype=float)
         return Robot(name=self.name, convention=self.convention, joints=self.joints, params=params,
-                     compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta)
+                     compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta,
+                     urdf_joints=self.urdf_joints, controller=self.controller)
 
     def with_frames(self, *, base: Mapping[str, float] | None = None,
                     tool: Mapping[str, float] | None = None) -> Robot:
@@ -307,7 +339,8 @@ class Robot:
         """A new robot with dataclass fields replaced (name, compensable, joints, meta …)."""
         fields: dict[str, Any] = dict(
             name=self.name, convention=self.convention, joints=self.joints, params=self.params,
-            compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta)
+            compensable=self.compensable, beta_joints=self.beta_joints, meta=self.meta,
+            urdf_joints=self.urdf_joints, controller=self.controller)
         fields.update(changes)
         return Robot(**fields)
 

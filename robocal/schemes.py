@@ -10,14 +10,19 @@ controller model (`robocal.compensate` holds the algorithms):
   * t10 — only the compensable subset and the frames re-identified, absorbing the rest;
   * target — the controller keeps its nominal model and gets corrected targets: on measured
     (not commanded) data its model for validation is the full model.
+
+`SCHEMES` names d10 and t10 as seed 002 does (D-10, T-10); `schemes_for(robot)` names them as
+the robot's controller profile does, with the size of the robot's compensable set ("T-10" on
+an RS010N, "re-identified (24)" on a UR5).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .compensate import d10, t10
+from .controllers import profile_of
 from .identify import IdentificationResult, ProgressCallback, identify
 from .measure.sets import MeasurementSet
 from .robot import Robot
@@ -51,6 +56,22 @@ def scheme(name: str) -> Scheme:
         if s.name == name:
             return s
     raise ValueError(f"unknown scheme {name!r}: expected one of {', '.join(SCHEME_NAMES)}")
+
+
+def schemes_for(robot: Robot) -> tuple[Scheme, ...]:
+    """The schemes as `robot`'s controller profile labels them (`Robot.controller`): d10 and
+    t10 get the profile's label and title with n = the size of the robot's compensable set;
+    the others are `SCHEMES`' own.
+
+    Raises:
+        ValueError: the robot names an unknown profile, or a set the profile cannot hold.
+    """
+    controller = profile_of(robot)
+    labels, titles = controller.scheme_labels(robot), controller.scheme_titles(robot)
+    if not robot.compensable:
+        titles = {k: f"{labels[k]}: not available, {robot.name} declares no controller-compensable parameters"
+                  for k in titles}
+    return tuple(replace(s, label=labels[s.name], title=titles[s.name]) if s.name in labels else s for s in SCHEMES)
 
 
 def run_scheme(nominal: Robot, data: MeasurementSet, name: str, *, parameters: Sequence[str] | None = None,

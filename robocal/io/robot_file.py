@@ -1,16 +1,24 @@
 """Robot files: a JSON description of a robot with declared units.
 
-    {"format": "robocal-robot", "version": 1, "name": "...", "convention": "dh|mdh|mcpc",
+    {"format": "robocal-robot", "version": 1, "name": "...", "convention": "dh|mdh|mcpc|urdf",
      "units": {"length": "mm", "angle": "deg"},
      "joints": [{"type": "revolute", "limits": [lo, hi]}, ...],
      "beta_joints": [2],                                   # MDH only, 1-based
      "links": [{"theta": .., "d": .., "a": .., "alpha": .., "beta": ..}, ...],
      "base": {"x", "y", "z", "rx", "ry", "rz"}, "tool": {...},
-     "compensable": ["theta_off[1]", ...], "controller_note": "...", "source": "...",
-     "meta": {...}}
+     "compensable": ["theta_off[1]", ...], "controller": "ur", "controller_note": "...",
+     "source": "...", "meta": {...}}
 
 DH/MDH link rows: `theta` (offset), `d`, `a`, `alpha` and, on β joints, `beta`. MCPC rows
 0…n−1: `alpha`, `beta`, `x`, `y`; row n adds `gamma`, `z` (seed 000 Eqs. 3.1–3.2).
+URDF rows, one per URDF joint from the root link to the TCP link (fixed joints included; the
+movable ones are `joints`, in order): `joint` (name), `type` (revolute | continuous | prismatic |
+fixed), `parent`, `child` (link names), `axis` ([x, y, z], movable joints only) and the origin
+`x`, `y`, `z`, `roll`, `pitch`, `yaw` (robocal.models.urdf).
+`controller` names the controller profile (`robocal.controllers`: "ur", "seed002",
+"dh-table"; default "dh-table", so files without it still read); the compensable set must be
+one that profile can hold, and a file naming none gets the profile's whole set where the
+profile fills it (UR's 24), else robocal's default (seed 002's ten on a 6R DH/MDH arm).
 Angles — link angles, base/tool rotations (R = Rx·Ry·Rz), revolute joint limits — are in
 the angle unit; lengths, including prismatic limits, in the length unit. Values become mm
 and rad once, here. Every malformed file raises ValueError naming the field
@@ -29,8 +37,10 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers import profile as controller_profile
 from ..models.builder import FRAME_COMPONENTS
-from ..robot import Convention, Joint, JointType, Robot
+from ..models.urdf import ORIGIN_ANGLES, ORIGIN_KEYS, UrdfJoint, UrdfJointType, check_structure
+from ..robot import DEFAULT_CONTROLLER, Convention, Joint, JointType, Robot
 from ..units import angle_scale, length_scale
 
 FORMAT = "robocal-robot"
@@ -39,9 +49,10 @@ DH_KEYS = ("theta", "d", "a", "alpha", "beta")
 MCPC_KEYS = ("alpha", "beta", "gamma", "x", "y", "z")
 ANGLE_KEYS = frozenset({"theta", "alpha", "beta", "gamma", "rx", "ry", "rz"})
 TOP_KEYS = ("format", "version", "name", "convention", "units", "joints", "beta_joints", "links",
-            "base", "tool", "compensable", "controller_note", "source", "meta")
+            "base", "tool", "compensable", "controller", "controller_note", "source", "meta")
 _META_STRINGS = ("controller_note", "source")
 _LINK_NAME = re.compile(r"(?P<key>[a-z]+?)(?:_off)?\[(?P<index>\d+)\]")
+URDF_KEYS = ("joint", "type", "parent", "child", "axis") + ORIGIN_KEYS
 
 
 # --- field readers: each names the field it reads ------------------------------------------
@@ -144,6 +155,55 @@ def _link_rows(rows: list[Any], convention: Convention, joints: Sequence[Joint],
     return out
 
 
+def _urdf_rows(rows: list[Any], joints: Sequence[Joint], length: float, angle: float,
+               field: str = "links") -> tuple[tuple[UrdfJoint, ...], list[dict[str, float]]]:
+    """The URDF joints and their origins (mm, rad) of a URDF robot's link rows."""
+    urdf_joints, origins = [], []
+    types = [t.value for t in UrdfJointType]
+    for r, row in enumerate(rows):
+        f = f"{field}[{r}]"
+        obj = _mapping(row, f)
+        _known_keys(obj, URDF_KEYS, f)
+        name, parent, child = (_string(obj.get(k), f"{f}.{k}") for k in ("joint", "parent", "child"))
+        jtype = obj.get("type")
+        if jtype not in types:
+            raise ValueError(f"{f}.type: expected one of {types}, got {jtype!r}")
+        axis: tuple[float, ...] = (1.0, 0.0, 0.0)
+        if jtype != "fixed":
+            if "axis" not in obj:
+                raise ValueError(f"{f}.axis: missing, expected [x, y, z] for a {jtype} joint")
+            raw = _list(obj["axis"], f"{f}.axis")
+            if len(raw) != 3:
+                raise ValueError(f"{f}.axis: expected [x, y, z], got {raw!r}")
+            axis = tuple(_number(v, f"{f}.axis[{k}]") for k, v in enumerate(raw))
+        elif "axis" in obj:
+            raise ValueError(f"{f}.axis: a fixed joint has no axis")
+        try:
+            urdf_joints.append(UrdfJoint(name, UrdfJointType(jtype), parent, child, (axis[0], axis[1], axis[2])))
+        except ValueError as exc:
+            raise ValueError(f"{f}: {exc}") from None
+        origins.append({k: _number(obj[k], f"{f}.{k}") * (angle if k in ORIGIN_ANGLES else length)
+                        for k in ORIGIN_KEYS if k in obj})
+    try:
+        check_structure(urdf_joints, [j.type.value for j in joints])
+    except ValueError as exc:
+        raise ValueError(f"{field}: {exc}") from None
+    return tuple(urdf_joints), origins
+
+
+def _urdf_link_rows(robot: Robot, length: float, angle: float) -> list[dict[str, Any]]:
+    values = robot.as_dict()
+    rows: list[dict[str, Any]] = []
+    for uj in robot.urdf_joints:
+        row: dict[str, Any] = {"joint": uj.name, "type": uj.type.value, "parent": uj.parent, "child": uj.child}
+        if uj.type.is_movable:
+            row["axis"] = list(uj.axis)
+        for k in ORIGIN_KEYS:
+            row[k] = values[f"origin[{uj.name}].{k}"] / (angle if k in ORIGIN_ANGLES else length)
+        rows.append(row)
+    return rows
+
+
 # --- dict <-> Robot ---------------------------------------------------------------------
 def robot_from_dict(d: Mapping[str, Any]) -> Robot:
     """Robot from a parsed robot file (see module docstring).
@@ -177,7 +237,11 @@ def robot_from_dict(d: Mapping[str, Any]) -> Robot:
         beta_joints.append(b)
     if beta_joints and convention is not Convention.MDH:
         raise ValueError(f"beta_joints: only an mdh robot has beta joints, got {beta_joints} for {convention.value}")
-    links = _link_rows(_list(d.get("links"), "links"), convention, joints, beta_joints, length, angle)
+    urdf_joints: tuple[UrdfJoint, ...] = ()
+    if convention is Convention.URDF:
+        urdf_joints, links = _urdf_rows(_list(d.get("links"), "links"), joints, length, angle)
+    else:
+        links = _link_rows(_list(d.get("links"), "links"), convention, joints, beta_joints, length, angle)
     frames = {p: _frame(d.get(p, {}), p, length, angle) for p in ("base", "tool")}
     compensable = None
     if "compensable" in d:
@@ -188,14 +252,22 @@ def robot_from_dict(d: Mapping[str, Any]) -> Robot:
             meta[key] = _string(d[key], key)
     robot = Robot.from_table(name, convention, joints, links, base=frames["base"], tool=frames["tool"],
                              compensable=None if compensable is None else (), beta_joints=beta_joints,
-                             meta=meta)
+                             meta=meta, urdf_joints=urdf_joints)
+    controller_name = _string(d.get("controller", DEFAULT_CONTROLLER), "controller")
+    try:
+        controller = controller_profile(controller_name)
+        controller.parameter_map(robot)      # the profile takes this kind of arm
+    except ValueError as exc:
+        raise ValueError(f"controller: {exc}") from None
     if compensable is None:
-        return robot
+        compensable = list(controller.default_compensable(robot) or robot.compensable)
     unknown = [c for c in compensable if c not in robot.param_names]
     if unknown:
         raise ValueError(f"compensable: unknown parameter(s) {unknown} for this {convention.value} "
                          f"robot; known: {', '.join(robot.param_names)}")
-    return robot.replace(compensable=tuple(compensable))
+    robot = robot.replace(compensable=tuple(compensable), controller=controller.name)
+    controller.parameters(robot)             # raises "compensable: … has no place in controller profile …"
+    return robot
 
 
 def _json_value(value: Any) -> Any:
@@ -237,10 +309,11 @@ def robot_to_dict(robot: Robot, *, length_unit: str = "mm", angle_unit: str = "d
                            "units": {"length": length_unit, "angle": angle_unit}, "joints": joints}
     if robot.convention is Convention.MDH:
         out["beta_joints"] = list(robot.beta_joints)
-    out["links"] = links
+    out["links"] = _urdf_link_rows(robot, length, angle) if robot.convention is Convention.URDF else links
     for prefix in ("base", "tool"):
         out[prefix] = {c: ext(f"{prefix}.{c}", c) for c, _ in FRAME_COMPONENTS}
     out["compensable"] = list(robot.compensable)
+    out["controller"] = robot.controller
     meta = dict(robot.meta)
     for key in _META_STRINGS:
         if isinstance(meta.get(key), str):

@@ -75,7 +75,8 @@ def test_board_margin_defaults_and_equality() -> None:
 def test_robot_derived_attributes_stay_out_of_init_and_repr() -> None:
     robot = Robot.from_table("two", "dh", [Joint(), Joint()], [{"a": 100.0}, {"a": 50.0}])
     init_fields = [f.name for f in fields(Robot) if f.init]
-    assert init_fields == ["name", "convention", "joints", "params", "compensable", "beta_joints", "meta"]
+    assert init_fields == ["name", "convention", "joints", "params", "compensable", "beta_joints", "meta",
+                           "urdf_joints", "controller"]
     assert "chain=" not in repr(robot) and "frame_names=" not in repr(robot)
     assert robot.frame_names[0] == "base" and robot.frame_names[-1] == "tcp"
     assert robot.chain.n_params == robot.n_params
