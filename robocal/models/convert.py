@@ -140,10 +140,10 @@ def nominally_parallel_joints(robot: Robot) -> tuple[int, ...]:
     """1-based joints i < n of a DH/MDH robot with |sin α_i| < 1e-9 (axis i+1 ∥ axis i).
 
     Raises:
-        ValueError: the robot is MCPC (its α are not DH twists).
+        ValueError: the robot is MCPC or URDF (it has no DH twists α).
     """
-    if robot.convention is Convention.MCPC:
-        raise ValueError("nominally_parallel_joints needs a DH or MDH robot, got mcpc")
+    if robot.convention in (Convention.MCPC, Convention.URDF):
+        raise ValueError(f"nominally_parallel_joints needs a DH or MDH robot, got {robot.convention.value}")
     return tuple(i for i in range(1, robot.n_joints)
                  if abs(np.sin(robot.value(f"alpha[{i}]"))) < NOMINAL_PARALLEL_TOL)
 
@@ -152,14 +152,15 @@ def to_mdh(robot: Robot, beta_joints: Iterable[int] | None = None) -> Robot:
     """Exact DH/MDH -> MDH with β = 0 on `beta_joints` (1-based).
 
     Args:
-        robot: DH, MDH or MCPC robot (MCPC goes through `to_dh` first).
+        robot: DH, MDH, MCPC or URDF robot (MCPC and URDF go through `to_dh` first).
         beta_joints: joints carrying a β; default `nominally_parallel_joints(robot)`, plus, for
             an MDH source, its joints whose β is not 0 (so the default never loses geometry).
 
     Raises:
-        ValueError: an MDH source has β ≠ 0 on a joint not in `beta_joints`.
+        ValueError: an MDH source has β ≠ 0 on a joint not in `beta_joints`; an MCPC or URDF
+            source has a prismatic joint.
     """
-    if robot.convention is Convention.MCPC:
+    if robot.convention in (Convention.MCPC, Convention.URDF):
         robot = to_dh(robot)
     values = robot.as_dict()
     if beta_joints is None:
@@ -178,7 +179,7 @@ def to_mdh(robot: Robot, beta_joints: Iterable[int] | None = None) -> Robot:
 
 # --- any revolute robot -> DH ------------------------------------------------------------------
 def to_dh(robot: Robot) -> Robot:
-    """Geometric conversion of a revolute robot (DH, MDH, MCPC) to standard DH, same FK.
+    """Geometric conversion of a revolute robot (DH, MDH, MCPC, URDF) to standard DH, same FK.
 
     The new base is world -> DH frame 0, which is the frame joint 1 acts in (z on axis 1);
     the last link has θ_n = d_n = a_n = α_n = 0 and the new tool maps DH frame n to the

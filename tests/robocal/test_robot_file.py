@@ -137,7 +137,7 @@ def _broken(path: tuple, value, base: dict | None = None) -> dict:
     (("format",), "urdf", r"format: expected 'robocal-robot', got 'urdf'"),
     (("version",), 2, r"version: expected 1, got 2"),
     (("name",), 7, r"name: expected a string, got 7"),
-    (("convention",), "poe", r"convention: expected one of \['dh', 'mdh', 'mcpc'\], got 'poe'"),
+    (("convention",), "poe", r"convention: expected one of \['dh', 'mdh', 'mcpc', 'urdf'\], got 'poe'"),
     (("units",), KeyError, r"units: missing"),
     (("units", "length"), "furlong", r"units.length: unknown length unit 'furlong'"),
     (("units", "angle"), "grad", r"units.angle: unknown angle unit 'grad'"),
