@@ -34,7 +34,8 @@ from .base import (
 )
 
 __all__ = ["ControllerFile", "ControllerProfile", "ControllerTableRow", "ControllerTableRowDict", "ParameterMap",
-           "SchemeLabels", "SigmaSource", "profile", "profile_names", "profile_of", "sigma_by_name"]
+           "SchemeLabels", "SigmaSource", "as_profile", "controller_file", "export_names", "profile", "profile_names",
+           "profile_of", "sigma_by_name"]
 
 _PROFILES: dict[str, ControllerProfile] = {p.name: p for p in (dh_table.PROFILE, seed002.PROFILE, ur.PROFILE)}
 assert DEFAULT_CONTROLLER in _PROFILES, DEFAULT_CONTROLLER
@@ -60,3 +61,6 @@ def profile(name: str) -> ControllerProfile:
 def profile_of(robot: Robot) -> ControllerProfile:
     """The profile `robot` names (`Robot.controller`)."""
     return profile(robot.controller)
+
+
+from .files import as_profile, controller_file, export_names  # noqa: E402  (files uses the registry above)
