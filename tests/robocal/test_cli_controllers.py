@@ -12,6 +12,7 @@ writes are checked the way a user's next tool would read them.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from robocal.kinematics import forward_kinematics, link_frames
 from robocal.library import load_robot
 from robocal.measure.virtual import Instrument, measure, perturb, sample_joints
 from tests.robocal.test_controllers import fk_gap, yaml_fk
-from tests.robocal.test_urdf import IIWA, assert_same_pose, origin_names, random_q, reference_fk
+from tests.robocal.test_urdf import BAD_URDFS, IIWA, assert_same_pose, origin_names, random_q, reference_fk
 
 UR5_GRID = bundled_dataset_path("ur5_grid_1000")
 
@@ -182,3 +183,16 @@ def test_refusals_exit_2_with_one_line_and_write_nothing(argv, message, tmp_path
     assert code == 2 and out == ""
     assert err.startswith("robocal: error: ") and err.count("\n") == 1 and message in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("text, kwargs, match", [case for case in BAD_URDFS if "as_mdh" not in case[1]])
+def test_every_class_of_bad_urdf_is_named_on_the_command_line(text: str, kwargs: dict, match: str,
+                                                              tmp_path: Path, capsys) -> None:
+    path = tmp_path / "arm.urdf"
+    path.write_text(text)
+    tcp = ["--tcp-link", kwargs["tcp_link"]] if "tcp_link" in kwargs else []
+    code, out, err = run(["convert", str(path), "--to", "mdh", "-o", str(tmp_path / "arm.json"), *tcp], capsys)
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert re.search(match, err), err
+    assert err.startswith(f"robocal: error: {path}: ")
+    assert not (tmp_path / "arm.json").exists()

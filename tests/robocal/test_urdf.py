@@ -447,7 +447,9 @@ def _j(name: str, parent: str, child: str, jtype: str = "revolute", inner: str =
 GOOD = _j("j1", "a", "b") + _j("j2", "b", "c")
 
 
-@pytest.mark.parametrize("text, kwargs, match", [
+# every class of bad URDF, with the import options, and what the message must say (the CLI and the
+# API tests send the same files)
+BAD_URDFS = [
     ("<robot name='x'><link name='a'/>", {}, r"not a URDF: the text is not well-formed XML"),
     ("just text", {}, r"not well-formed XML"),
     ("<model name='x'/>", {}, r"expected a <robot> root element, got <model>"),
@@ -490,7 +492,10 @@ GOOD = _j("j1", "a", "b") + _j("j2", "b", "c")
     (_arm(GOOD), {"tcp_link": "nowhere"}, r"tcp_link 'nowhere': not a link of the robot"),
     (_arm(_j("j1", "a", "b", "prismatic") + _j("j2", "b", "c")), {"as_mdh": True},
      r"geometric conversion supports revolute joints; joint 1 is prismatic"),
-])
+]
+
+
+@pytest.mark.parametrize("text, kwargs, match", BAD_URDFS)
 def test_bad_urdf_names_the_element(text: str, kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         robot_from_urdf(text, **kwargs)
