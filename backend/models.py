@@ -3,7 +3,8 @@
 A robot row is one *version* of a robot description (`spec` is a robocal robot file);
 once a run uses it, it is locked and edits create a new version in the same lineage.
 A campaign is one instrument set-up; its measurements are rows, immutable once closed.
-A run records exactly which robot version, campaigns, split and options produced it.
+A run records exactly which robot version, campaigns, split and options produced it, and the
+controller profile and scheme label it was made for.
 A job row is the truth about background work (status, progress, heartbeat, attempts).
 """
 
@@ -56,6 +57,9 @@ class RobotRow(Base):
     source: Mapped[str] = mapped_column(String(40), default="table")
     locked: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    # the URDF text a robot was imported from (not for an MDH conversion): its runs' `urdf`
+    # export rewrites this file's joint origins; new versions of the lineage keep it
+    urdf_source: Mapped[str | None] = mapped_column(Text)
 
 
 class CampaignRow(Base):
@@ -131,6 +135,10 @@ class RunRow(Base):
     split_fraction: Mapped[float | None] = mapped_column(Float)
     split_seed: Mapped[int | None] = mapped_column(Integer)
     scheme: Mapped[str] = mapped_column(String(20))
+    # from the robot version when the run is created: its controller profile, and the scheme
+    # as that profile labels it for the robot's compensable set ("T-10", "re-identified (24)")
+    controller: Mapped[str] = mapped_column(String(40))
+    scheme_label: Mapped[str] = mapped_column(String(80))
     options: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"))
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON)

@@ -21,3 +21,5 @@ JobIdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="job id")]
 RobotIdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="only those of this robot version")]
 RunIdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="a run id")]
 CampaignIdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="only those of this campaign")]
+LabelRobotIdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID, description="labelled as this robot version's "
+                                                                        "controller profile labels them")]

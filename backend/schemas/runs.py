@@ -6,34 +6,17 @@ lengths in mm, angles in deg); the service stores and serves it, it does not re-
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
 from robocal.report import ParameterRowDict, RunResultDict, StatsDict
 from robocal.report import RunResult as Result
-from robocal.schemes import SCHEME_NAMES
 
 from ..models import JobStatus, RunRow
 from .common import MAX_ID, REQUEST_CONFIG, RowId
+from .controllers import SchemeName
 from .jobs import JobRead, UtcDatetime
-
-SchemeName = Literal["frames", "full", "d10", "t10", "target"]
-assert get_args(SchemeName) == SCHEME_NAMES, "the API's scheme names are robocal.schemes.SCHEME_NAMES"
-
-
-class SchemeRead(BaseModel):
-    """A compensation scheme (robocal.schemes): the name runs take, a short label, a title."""
-
-    name: SchemeName
-    label: str
-    title: str
-    needs_compensable: bool = Field(description="needs the robot's controller-compensable parameters (D-10, T-10)")
-
-
-class SchemeList(BaseModel):
-    items: list[SchemeRead]
-    count: int
 
 
 class SplitSpec(BaseModel):
@@ -80,6 +63,8 @@ class RunFields(BaseModel):
     validation_campaign_id: int | None
     split: SplitSpec | None
     scheme: str
+    controller: str = Field(description="the controller profile of the robot version when the run was created")
+    scheme_label: str = Field(description="the scheme as that profile labels it (\"T-10\", \"re-identified (24)\")")
     options: dict[str, Any]
     status: JobStatus | None
     job_id: int | None
@@ -94,6 +79,7 @@ class RunFields(BaseModel):
                  if run.split_fraction is not None else None)
         return {"id": run.id, "robot_id": run.robot_id, "campaign_id": run.campaign_id,
                 "validation_campaign_id": run.validation_campaign_id, "split": split, "scheme": run.scheme,
+                "controller": run.controller, "scheme_label": run.scheme_label,
                 "options": dict(run.options or {}), "status": run.job.status if run.job is not None else None,
                 "job_id": run.job_id, "created_at": run.created_at, "finished_at": run.finished_at}
 

@@ -1,11 +1,18 @@
 """Demo seeding: on an EMPTY database (no robots), something to look at on the first page.
 
-An RS010N (tool 100 mm along z), a simulated identification campaign (50 planned poses)
-and a validation campaign (25 regular poses), both measured in-process on robocal's virtual
-robot with a laser-tracker-like instrument and closed, and three runs — full, d10, t10 —
-validated on the same campaign, queued for the workers. Everything is added in one
-transaction, so a start either seeds the whole demo or nothing; a database that holds any
-robot is left alone (a second start adds nothing).
+Two campaigns of two controllers:
+
+* seed 002's RS010N (tool 100 mm along z, controller profile seed002): a simulated
+  identification campaign (50 planned poses) and a validation campaign (25 regular poses),
+  both measured in-process on robocal's virtual robot with a laser-tracker-like instrument and
+  closed, and three runs — full, D-10, T-10 — validated on the same campaign;
+* a real UR5 (tool 31 mm along z, as `robocal demo` takes it; profile ur): the bundled
+  laser-tracker grid `ur5_grid_1000`, read as its upload is (tracker-grid layout), and three
+  runs — full, direct (24), re-identified (24) — on its seeded 0.8 split.
+
+The runs are queued for the workers. Everything is added in one transaction, so a start
+either seeds the whole demo or nothing; a database that holds any robot is left alone (a
+second start adds nothing).
 """
 
 from __future__ import annotations
@@ -16,18 +23,22 @@ import numpy as np
 from sqlalchemy import insert, select
 from sqlalchemy.orm import Session, sessionmaker
 
+from robocal.io.csvtable import named_text
+from robocal.io.datasets import bundled_dataset_path
 from robocal.io.robot_file import robot_to_dict
+from robocal.io.upload import ParsedUpload, read_upload_csv
 from robocal.library import load_robot
 from robocal.measure.sets import MeasurementSet
 from robocal.measure.virtual import Instrument, measure, perturb
 from robocal.plan import plan_poses, sample_regular_joints
+from robocal.robot import Robot
 from robocal.units import from_edge
 
 from ..core.config import Settings
 from ..core.db import utcnow
 from ..models import CampaignRow, CampaignStatus, MeasurementRow, RobotRow
 from ..models import Instrument as InstrumentKind
-from ..schemas.runs import RunCreate
+from ..schemas.runs import RunCreate, SplitSpec
 from .campaigns import edge_noise
 from .runs import add_run
 
@@ -37,6 +48,9 @@ N_IDENTIFICATION, N_VALIDATION = 50, 25
 ERRORS = {"length_mm": 0.5, "angle_deg": 0.03}
 INSTRUMENT = Instrument(kind="tracker", noise="gaussian", position_sigma_mm=0.02, rotation_sigma_rad=0.0)
 DEMO_SCHEMES = ("full", "d10", "t10")
+UR5_TOOL_Z_MM = 31.0                        # robocal demo: --tool 0,0,31
+UR5_DATASET = "ur5_grid_1000"
+UR5_SPLIT = SplitSpec(fraction=0.8, seed=0)
 
 
 def seed_demo_if_empty(factory: sessionmaker[Session], settings: Settings) -> list[int]:
@@ -54,26 +68,68 @@ def seed_demo_if_empty(factory: sessionmaker[Session], settings: Settings) -> li
 
 
 def _seed(session: Session, settings: Settings) -> list[int]:
-    nominal = load_robot("rs010n").with_frames(tool={"z": TOOL_Z_MM}).replace(name="RS010N")
-    robot = RobotRow(name=nominal.name, convention=nominal.convention.value, n_joints=nominal.n_joints,
-                     spec=robot_to_dict(nominal), source="builtin:rs010n", version=1, locked=False,
-                     created_at=utcnow())
-    session.add(robot)
+    return _seed_rs010n(session, settings) + _seed_ur5(session, settings)
+
+
+def _robot(session: Session, robot: Robot, source: str) -> int:
+    row = RobotRow(name=robot.name, convention=robot.convention.value, n_joints=robot.n_joints,
+                   spec=robot_to_dict(robot), source=source, version=1, locked=False, created_at=utcnow())
+    session.add(row)
     session.flush()
-    robot.lineage_id = robot.id
+    row.lineage_id = row.id
+    return row.id
+
+
+def _seed_rs010n(session: Session, settings: Settings) -> list[int]:
+    nominal = load_robot("rs010n").with_frames(tool={"z": TOOL_Z_MM}).replace(name="RS010N")
+    robot_id = _robot(session, nominal, "builtin:rs010n")
     rng = np.random.default_rng(SEED)
     true = perturb(nominal, (ERRORS["length_mm"], from_edge(ERRORS["angle_deg"], "deg")), rng)
     q_ident = plan_poses(nominal, N_IDENTIFICATION, seed=SEED).q
     q_valid = sample_regular_joints(nominal, N_VALIDATION, rng)
     ident = measure(true, q_ident, INSTRUMENT, rng, ids=[f"P{i + 1:03d}" for i in range(N_IDENTIFICATION)])
     valid = measure(true, q_valid, INSTRUMENT, rng, ids=[f"V{i + 1:03d}" for i in range(N_VALIDATION)])
-    ident_id = _campaign(session, robot.id, f"Demo identification ({N_IDENTIFICATION} planned poses, simulated)",
+    ident_id = _campaign(session, robot_id, f"Demo identification ({N_IDENTIFICATION} planned poses, simulated)",
                          ident, "poses chosen by robocal.plan (D-optimal for the full model)")
-    valid_id = _campaign(session, robot.id, f"Demo validation ({N_VALIDATION} regular poses, simulated)",
+    valid_id = _campaign(session, robot_id, f"Demo validation ({N_VALIDATION} regular poses, simulated)",
                          valid, "uniform regular poses, not used for identification")
     return [add_run(session, settings=settings,
-                    body=RunCreate(robot_id=robot.id, campaign_id=ident_id, validation_campaign_id=valid_id,
+                    body=RunCreate(robot_id=robot_id, campaign_id=ident_id, validation_campaign_id=valid_id,
                                    scheme=scheme))[0].id for scheme in DEMO_SCHEMES]
+
+
+def _seed_ur5(session: Session, settings: Settings) -> list[int]:
+    nominal = load_robot("ur5").with_frames(tool={"x": 0.0, "y": 0.0, "z": UR5_TOOL_Z_MM}).replace(name="UR5")
+    robot_id = _robot(session, nominal, "builtin:ur5")
+    path = bundled_dataset_path(UR5_DATASET)
+    with path.open("rb") as file:
+        text = named_text(file, path.name)
+        try:
+            parsed = read_upload_csv(text, joint_types=nominal.joint_types)
+        finally:
+            text.detach()
+    campaign_id = _tracker_campaign(session, robot_id, path.name, parsed)
+    return [add_run(session, settings=settings,
+                    body=RunCreate(robot_id=robot_id, campaign_id=campaign_id, split=UR5_SPLIT,
+                                   scheme=scheme))[0].id for scheme in DEMO_SCHEMES]
+
+
+def _tracker_campaign(session: Session, robot_id: int, filename: str, parsed: ParsedUpload) -> int:
+    """A closed laser-tracker campaign holding a measurement file as its upload stores it."""
+    now = utcnow()
+    data = parsed.measurements
+    upload = {"source": filename, "format": data.meta.get("format", "default"), "added": data.n_poses,
+              "units": dict(parsed.units), "at": now.isoformat()}
+    row = CampaignRow(name=f"UR5 laser-tracker grid ({data.n_poses} poses, {filename})", robot_id=robot_id,
+                      instrument=InstrumentKind.LASER_TRACKER,
+                      frame_notes=f"real measurements shipped with robocal ({UR5_DATASET}); {parsed.description}",
+                      status=CampaignStatus.CLOSED, n_poses=data.n_poses, has_orientation=False,
+                      units=dict(parsed.units), meta={"uploads": [upload], "demo": True},
+                      created_at=now, closed_at=now)
+    session.add(row)
+    session.flush()
+    _measurements(session, row.id, data)
+    return row.id
 
 
 def _campaign(session: Session, robot_id: int, name: str, data: MeasurementSet, poses: str) -> int:
@@ -88,9 +144,14 @@ def _campaign(session: Session, robot_id: int, name: str, data: MeasurementSet, 
                       created_at=now, closed_at=now)
     session.add(row)
     session.flush()
+    _measurements(session, row.id, data)
+    return row.id
+
+
+def _measurements(session: Session, campaign_id: int, data: MeasurementSet) -> None:
+    """The poses of a position-only set as measurement rows (seq = file order)."""
     q, p = data.q.tolist(), data.position.tolist()
     session.execute(insert(MeasurementRow), [
-        {"campaign_id": row.id, "seq": i, "pose_id": str(pid), "q": q[i], "x": p[i][0], "y": p[i][1],
+        {"campaign_id": campaign_id, "seq": i, "pose_id": str(pid), "q": q[i], "x": p[i][0], "y": p[i][1],
          "z": p[i][2], "rotation": None, "weight": None, "cycle": None, "target": None}
         for i, pid in enumerate(data.ids)])
-    return row.id

@@ -23,11 +23,13 @@ from robocal.ik import inverse_kinematics
 from robocal.io.csvtable import read_csv_rows
 from robocal.kinematics import forward_kinematics
 from robocal.plan import sample_regular_joints
+from robocal.report import RunResult
 from robocal.robot import Robot
 from robocal.units import angle_scale, length_scale
 
 from ..core.config import Settings
 from ..errors import BadInput, TooLarge
+from ..models import RunRow
 from .robots import load_robot_model
 from .runs import finished_result
 
@@ -38,7 +40,11 @@ MAX_TARGETS = 2_000   # IK runs in the request (4 starts per target): keep it bo
 def export_robot_file(session: Session, *, run_id: int) -> dict[str, Any]:
     """The calibrated robot file (mm / deg) of a succeeded run, as its result holds it, with
     the run and robot ids in `meta.calibration`."""
-    run, result = finished_result(session, run_id=run_id)
+    return calibrated_robot_file(*finished_result(session, run_id=run_id))
+
+
+def calibrated_robot_file(run: RunRow, result: RunResult) -> dict[str, Any]:
+    """`export_robot_file` of a run and its result."""
     out = dict(result.calibrated_robot_file)
     meta = dict(out.get("meta") or {})
     meta["calibration"] = {**meta.get("calibration", {}), "run_id": run.id, "scheme": run.scheme,

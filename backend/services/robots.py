@@ -3,7 +3,9 @@
 A row's `spec` is the robocal robot file of the robot in mm / deg (normalised on the way
 in, whatever units the client declared). A row is edited in place until a run uses it
 (`lock_robot`); after that an edit adds a new version to the same lineage, so a run always
-points at exactly the description it was computed with.
+points at exactly the description it was computed with. A robot imported from a URDF keeps
+the URDF text (`urdf_source`, every version of its lineage) for its runs' URDF export, and
+what the import decided in its robot file's `meta.urdf_warnings`.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from robocal.io.robot_file import robot_from_dh_table, robot_from_dict, robot_to_dict
+from robocal.io.urdf import robot_from_urdf
 from robocal.library import builtin_robot_names, load_robot
 from robocal.robot import Joint, JointType, Robot
 from robocal.units import angle_scale, from_edge, length_scale, to_edge
@@ -22,7 +25,9 @@ from robocal.units import angle_scale, from_edge, length_scale, to_edge
 from ..core.db import utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, RobotRow
-from ..schemas.robots import DhTable, FrameMmDeg, ParameterValue, RobotCreate, RobotRead
+from ..schemas.controllers import SchemeRead
+from ..schemas.robots import DhTable, FrameMmDeg, ParameterValue, RobotCreate, RobotRead, RobotUpdate, UrdfSource
+from .profiles import URDF_WARNINGS, controller_fields, edited_robot, scheme_reads
 
 
 # --- robocal <-> rows -------------------------------------------------------------------
@@ -37,7 +42,8 @@ def robot_read(row: RobotRow) -> RobotRead:
     return RobotRead(id=row.id, lineage_id=row.lineage_id or row.id, version=row.version, name=row.name,
                      convention=row.convention, n_joints=row.n_joints, locked=row.locked, source=row.source,
                      created_at=row.created_at, robot_file=row.spec, parameters=parameters,
-                     compensable=list(robot.compensable), joint_limits_deg=limits)
+                     compensable=list(robot.compensable), joint_limits_deg=limits,
+                     urdf=row.urdf_source is not None, **controller_fields(robot))
 
 
 def _model(row: RobotRow) -> Robot:
@@ -102,25 +108,42 @@ def _from_table(table: DhTable) -> Robot:
         raise BadInput(f"dh_table: {exc}") from None
 
 
+def _from_urdf(urdf: UrdfSource) -> tuple[Robot, str | None]:
+    """The robot of a URDF, with the import's warnings in its meta, and the text to keep (none
+    for an MDH conversion: its link frames are no longer the file's)."""
+    try:
+        imported = robot_from_urdf(urdf.text, tcp_link=urdf.tcp_link, name=urdf.name, as_mdh=urdf.as_mdh)
+    except ValueError as exc:
+        raise BadInput(f"urdf: {exc}") from None
+    robot = imported.robot.replace(meta={**imported.robot.meta, URDF_WARNINGS: list(imported.warnings)})
+    if urdf.name is not None:   # the name asked for (robocal's MDH conversion appends its conventions)
+        robot = robot.replace(name=urdf.name)
+    return robot, None if urdf.as_mdh else urdf.text
+
+
 # --- service functions ---------------------------------------------------------------------
 def builtin_names() -> list[str]:
     return list(builtin_robot_names())
 
 
 def create_robot(session: Session, *, body: RobotCreate) -> RobotRead:
-    """A new robot lineage (version 1) from a built-in, a robot file or a DH table.
+    """A new robot lineage (version 1) from a built-in, a robot file, a DH table or a URDF.
 
     Raises:
-        BadInput: unknown built-in, or a malformed robot file / table (the message names the field).
+        BadInput: unknown built-in, or a malformed robot file / table / URDF (the message names
+            the field, the joint or the link).
     """
+    urdf_source: str | None = None
     if body.builtin is not None:
         robot, source = _from_builtin(body.builtin, body.name, body.tool), f"builtin:{body.builtin.strip().lower()}"
     elif body.robot_file is not None:
         robot, source = _from_file(body.robot_file), "robot_file"
+    elif body.urdf is not None:
+        (robot, urdf_source), source = _from_urdf(body.urdf), "urdf"
     else:
         assert body.dh_table is not None
         robot, source = _from_table(body.dh_table), "dh_table"
-    row = RobotRow(version=1, locked=False, created_at=utcnow())
+    row = RobotRow(version=1, locked=False, created_at=utcnow(), urdf_source=urdf_source)
     _fill(row, robot, source)
     session.add(row)
     session.flush()
@@ -145,20 +168,32 @@ def get_robot(session: Session, *, robot_id: int) -> RobotRead:
     return robot_read(_row(session, robot_id))
 
 
-def update_robot(session: Session, *, robot_id: int, robot_file: dict[str, Any]) -> tuple[RobotRead, bool]:
-    """Replace the robot file: in place while unlocked; once locked, as a new version of
-    the lineage. Returns (robot, created) — created is True for a new version.
+def robot_schemes(session: Session, *, robot_id: int | None) -> list[SchemeRead]:
+    """The compensation schemes, labelled by robot `robot_id`'s controller profile (robocal's
+    own labels without a robot). Raises NotFound."""
+    return scheme_reads(None if robot_id is None else _model(_row(session, robot_id)))
+
+
+def update_robot(session: Session, *, robot_id: int, body: RobotUpdate) -> tuple[RobotRead, bool]:
+    """Replace the robot file, or edit its controller profile and/or compensable set: in
+    place while unlocked; once locked, as a new version of the lineage (which keeps the
+    lineage's URDF text). Returns (robot, created) — created is True for a new version.
 
     Raises:
-        NotFound: unknown id. BadInput: malformed robot file.
+        NotFound: unknown id. BadInput: malformed robot file; an unknown profile, one that
+            cannot take the arm, or a set it cannot hold (names `controller` / `compensable`).
         Conflict: an in-place edit would change the joint count of a robot with campaigns.
     """
     row = _row(session, robot_id)
-    robot = _from_file(robot_file)
+    if body.robot_file is not None:
+        robot = _from_file(body.robot_file)
+    else:
+        robot = edited_robot(row.spec, controller=body.controller, compensable=body.compensable)
     if row.locked:
         lineage = row.lineage_id or row.id
         latest = session.scalar(select(func.max(RobotRow.version)).where(RobotRow.lineage_id == lineage)) or row.version
-        new = RobotRow(lineage_id=lineage, version=latest + 1, locked=False, created_at=utcnow())
+        new = RobotRow(lineage_id=lineage, version=latest + 1, locked=False, created_at=utcnow(),
+                       urdf_source=row.urdf_source)
         _fill(new, robot, "edit")
         session.add(new)
         session.commit()

@@ -31,6 +31,7 @@ from ..schemas.runs import ComparedRun, ResultSummary, RunComparison, RunCreate,
 from ..worker import queue
 from ..worker.tasks import JobContext
 from .campaigns import load_measurements
+from .profiles import run_labels
 from .robots import load_robot_model, lock_robot
 
 MAX_COMPARED = 20  # runs on one comparison page
@@ -75,11 +76,13 @@ def add_run(session: Session, *, settings: Settings, body: RunCreate) -> tuple[R
         raise BadInput(f"scheme: {body.scheme} needs controller-compensable parameters, "
                        f"robot {body.robot_id} ({robot.name}) declares none")
     _check_parameters(robot, body)
+    controller, scheme_label = run_labels(robot, body.scheme)
     lock_robot(session, body.robot_id)
     run = RunRow(robot_id=body.robot_id, campaign_id=body.campaign_id,
                  validation_campaign_id=body.validation_campaign_id,
                  split_fraction=None if split is None else split.fraction,
                  split_seed=None if split is None else split.seed, scheme=body.scheme,
+                 controller=controller, scheme_label=scheme_label,
                  options=body.options.model_dump(), created_at=utcnow())
     session.add(run)
     session.flush()

@@ -441,7 +441,8 @@ def test_iso9283_accuracy_needs_the_registered_frames(client):
         job = JobRow(kind="identify", payload={}, status=JobStatus.SUCCEEDED)
         s.add(job)
         s.flush()
-        run = RunRow(robot_id=robot_id, campaign_id=cid, scheme="frames", job_id=job.id, result=result)
+        run = RunRow(robot_id=robot_id, campaign_id=cid, scheme="frames", controller="ur", scheme_label="frames",
+                     job_id=job.id, result=result)
         s.add(run)
         s.commit()
         run_id = run.id

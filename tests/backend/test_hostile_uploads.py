@@ -254,8 +254,8 @@ def succeeded_run(client) -> int:
         result = run_result(nominal, ident, valid, "frames").as_dict()
         job = queue.enqueue(s, kind="identify", payload={}, max_attempts=1)
         job.status = JobStatus.SUCCEEDED
-        run = RunRow(robot_id=campaign.robot_id, campaign_id=cid, scheme="frames", options={}, job_id=job.id,
-                     result=result)
+        run = RunRow(robot_id=campaign.robot_id, campaign_id=cid, scheme="frames", controller="ur",
+                     scheme_label="frames", options={}, job_id=job.id, result=result)
         s.add(run)
         s.commit()
         return run.id

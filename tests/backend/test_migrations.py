@@ -6,6 +6,7 @@ answer leaves)."""
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import inspect, text
 from sqlalchemy.exc import IntegrityError
 
+from robocal.io.robot_file import robot_from_dict, robot_to_dict
+from robocal.library import load_robot
+from robocal.schemes import schemes_for
 from robocal_workbench.backend import models  # noqa: F401  (registers the tables)
 from robocal_workbench.backend.core.db import MIGRATIONS_DIR, Base, make_engine, migrate
 
@@ -137,3 +141,75 @@ def test_make_engine_creates_the_data_directory(tmp_path: Path) -> None:
         assert (tmp_path / "nested" / "dir" / "robocal.db").exists()
     finally:
         engine.dispose()
+
+
+BEFORE_0006 = "3f8a61c2d9e4"
+
+
+def test_0006_gives_builtins_their_profile_and_runs_their_labels(tmp_path: Path) -> None:
+    """A 0005 database: built-in robots stored before robot files named a controller profile
+    (a UR5, an RS010N), a robot file without one, and runs of each. After the upgrade the
+    built-ins name their profiles, every run records its robot's profile and the label robocal
+    gives its scheme today (`schemes_for`), and the downgrade takes the columns away again."""
+    url = _url(tmp_path)
+    cfg = _config(url)
+    command.upgrade(cfg, BEFORE_0006)
+
+    def old_spec(name: str) -> dict:
+        spec = robot_to_dict(load_robot(name))
+        del spec["controller"]
+        return spec
+
+    ur5, rs010n = old_spec("ur5"), old_spec("rs010n")
+    eighteen = {**old_spec("ur5"), "compensable": old_spec("ur5")["compensable"][:18]}
+    engine = make_engine(url)
+    try:
+        with engine.begin() as conn:
+            def add(sql: str, **values) -> int:
+                return conn.execute(text(sql + " RETURNING id"), values).scalar_one()
+
+            robots = {}
+            for key, source, spec in (("ur5", "builtin:ur5", ur5), ("rs010n", "builtin:rs010n", rs010n),
+                                      ("file", "robot_file", rs010n), ("eighteen", "builtin:ur5", eighteen)):
+                robots[key] = add("INSERT INTO robots (name, convention, n_joints, spec, source, locked, version, "
+                                  "created_at) VALUES (:n, 'mdh', 6, :spec, :source, 1, 1, '2026-12-14 00:00:00')",
+                                  n=key, spec=json.dumps(spec), source=source)
+            campaign = add("INSERT INTO campaigns (name, robot_id, instrument, frame_notes, status, n_poses, "
+                           "has_orientation, units, meta, created_at) VALUES ('c', :r, 'simulated', '', 'closed', 0, "
+                           "0, '{}', '{}', '2026-12-14 00:00:00')", r=robots["ur5"])
+            runs = {}
+            for robot, scheme in (("ur5", "d10"), ("ur5", "t10"), ("ur5", "full"), ("rs010n", "t10"),
+                                  ("file", "d10"), ("eighteen", "d10"), ("rs010n", "target")):
+                runs[robot, scheme] = add("INSERT INTO runs (robot_id, campaign_id, scheme, options, created_at) "
+                                          "VALUES (:r, :c, :s, '{}', '2026-12-14 00:00:00')",
+                                          r=robots[robot], c=campaign, s=scheme)
+        command.upgrade(cfg, "head")
+        with engine.connect() as conn:
+            columns = {t: {c["name"]: c for c in inspect(conn).get_columns(t)} for t in ("robots", "runs")}
+            specs = {i: json.loads(s) for i, s in conn.execute(text("SELECT id, spec FROM robots")).all()}
+            got = {i: (c, lbl) for i, c, lbl in conn.execute(text("SELECT id, controller, scheme_label FROM runs"))}
+    finally:
+        engine.dispose()
+
+    assert columns["robots"]["urdf_source"]["nullable"] is True
+    assert columns["runs"]["controller"]["nullable"] is False and columns["runs"]["scheme_label"]["nullable"] is False
+    controllers = {k: specs[robots[k]].get("controller") for k in robots}
+    assert controllers == {"ur5": "ur", "rs010n": "seed002", "file": None, "eighteen": "ur"}   # not a built-in row
+    assert {k: got[i] for k, i in runs.items()} == {
+        ("ur5", "d10"): ("ur", "direct (24)"), ("ur5", "t10"): ("ur", "re-identified (24)"),
+        ("ur5", "full"): ("ur", "full"), ("rs010n", "t10"): ("seed002", "T-10"), ("file", "d10"): ("dh-table", "D-10"),
+        ("eighteen", "d10"): ("ur", "direct (18)"), ("rs010n", "target"): ("seed002", "target")}
+    for (robot, scheme), i in runs.items():   # the frozen templates say what robocal says today
+        labels = {s.name: s.label for s in schemes_for(robot_from_dict(specs[robots[robot]]))}
+        assert got[i] == (robot_from_dict(specs[robots[robot]]).controller, labels[scheme]), (robot, scheme)
+
+    command.downgrade(cfg, BEFORE_0006)
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            assert "urdf_source" not in {c["name"] for c in inspect(conn).get_columns("robots")}
+            assert not {"controller", "scheme_label"} & {c["name"] for c in inspect(conn).get_columns("runs")}
+            assert conn.execute(text("SELECT count(*) FROM runs")).scalar() == len(runs)
+    finally:
+        engine.dispose()
+    command.upgrade(cfg, "head")

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import sqlalchemy as sa
 from alembic import command
 from alembic.config import Config
 from fastapi.testclient import TestClient
@@ -26,10 +27,9 @@ from robocal.metrics import common_histograms, error_stats
 from robocal.plan import sample_regular_joints
 from robocal.report import RunResult, prediction_errors, run_result
 from robocal.schemes import run_scheme
-from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, utcnow
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, make_engine, utcnow
 from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import CampaignRow, CampaignStatus, JobRow, JobStatus, RobotRow, RunRow
-from robocal_workbench.backend.models import Instrument as InstrumentKind
+from robocal_workbench.backend.models import CampaignRow, JobRow, RobotRow, RunRow
 from robocal_workbench.backend.schemas.runs import ResultSummary
 
 from .conftest import make_settings
@@ -104,38 +104,32 @@ def test_results_of_the_previous_format_are_rewritten(tmp_path: Path) -> None:
     assert old["full"]["parameters"][0]["unit"] in ("mm", "rad") and "histograms" in old["full"]["validation"]
     engine = make_engine(url)
     try:
-        factory = make_session_factory(engine)
-        with factory() as s:   # the schema of the revision before is the models' (0005 moves data only)
-            robot = RobotRow(name=nominal.name, convention="mdh", n_joints=6, spec=spec, source="test", version=1,
-                             locked=True, created_at=utcnow())
-            s.add(robot)
-            s.flush()
+        # rows as the revision before stores them: Core inserts naming that schema's columns only
+        # (the models have the later revisions' columns too)
+        with engine.begin() as conn:
+            def add(table, **values) -> int:
+                return conn.execute(sa.insert(table).values(**values).returning(table.c.id)).scalar_one()
+
+            robot_id = add(RobotRow.__table__, name=nominal.name, convention="mdh", n_joints=6, spec=spec,
+                           source="test", version=1, locked=True, created_at=utcnow())
             sim = {"instrument": {"kind": "pose", "noise": "gaussian", "position_sigma_mm": 0.02,
                                   "rotation_sigma_deg": 0.01, "rotation_sigma_rad": math.radians(0.01)}, "seed": 0}
-            campaign = CampaignRow(name="c", robot_id=robot.id, instrument=InstrumentKind.SIMULATED, frame_notes="",
-                                   status=CampaignStatus.CLOSED, n_poses=0, has_orientation=False, units={},
-                                   meta={"simulated": sim}, created_at=utcnow())
-            camera = CampaignRow(name="cam", robot_id=robot.id, instrument=InstrumentKind.CAMERA, frame_notes="",
-                                 status=CampaignStatus.OPEN, n_poses=0, has_orientation=True, units={},
-                                 meta={"pose_noise": {"position_sigma_mm": 0.1, "rotation_sigma_rad": 2e-4}},
-                                 created_at=utcnow())
-            s.add_all([campaign, camera])
-            s.flush()
-            camera_id = camera.id
+            campaign_id = add(CampaignRow.__table__, name="c", robot_id=robot_id, instrument="simulated",
+                              frame_notes="", status="closed", n_poses=0, has_orientation=False, units={},
+                              meta={"simulated": sim}, created_at=utcnow())
+            camera_id = add(CampaignRow.__table__, name="cam", robot_id=robot_id, instrument="camera",
+                            frame_notes="", status="open", n_poses=0, has_orientation=True, units={},
+                            meta={"pose_noise": {"position_sigma_mm": 0.1, "rotation_sigma_rad": 2e-4}},
+                            created_at=utcnow())
             ids = {}
             for scheme, result in (*old.items(), ("queued", None)):
-                job = JobRow(kind="identify", payload={}, status=JobStatus.QUEUED if result is None
-                             else JobStatus.SUCCEEDED)
-                s.add(job)
-                s.flush()
-                run = RunRow(robot_id=robot.id, campaign_id=campaign.id, validation_campaign_id=None,
-                             scheme="full" if result is None else scheme, options={}, job_id=job.id,
-                             result=result, summary=None if result is None else previous_summary(result),
-                             created_at=utcnow(), finished_at=None if result is None else utcnow())
-                s.add(run)
-                s.flush()
-                ids[scheme] = run.id
-            s.commit()
+                job_id = add(JobRow.__table__, kind="identify", payload={},
+                             status="queued" if result is None else "succeeded")
+                ids[scheme] = add(RunRow.__table__, robot_id=robot_id, campaign_id=campaign_id,
+                                  validation_campaign_id=None, scheme="full" if result is None else scheme,
+                                  options={}, job_id=job_id, result=result,
+                                  summary=None if result is None else previous_summary(result),
+                                  created_at=utcnow(), finished_at=None if result is None else utcnow())
         command.upgrade(cfg, "head")
         with engine.connect() as conn:
             rows = {i: tuple(None if x is None else json.loads(x) for x in (r, m))

@@ -382,15 +382,30 @@ def test_demo_seeds_an_empty_database_once(tmp_path) -> None:
     settings = make_settings(tmp_path, seed_demo=True, workers=1)
     with TestClient(create_app(settings)) as c:
         robots, campaigns, runs = (c.get(f"/api/{k}").json() for k in ("robots", "campaigns", "runs"))
-        assert robots["count"] == 1 and robots["items"][0]["locked"] is True
-        assert campaigns["count"] == 2 and all(x["status"] == "closed" for x in campaigns["items"])
-        assert sorted(x["n_poses"] for x in campaigns["items"]) == [25, 50]
-        assert [r["scheme"] for r in runs["items"]] == ["full", "d10", "t10"]
-        assert len({r["validation_campaign_id"] for r in runs["items"]}) == 1
+        assert robots["count"] == 2 and all(r["locked"] for r in robots["items"])
+        rs010n, ur5 = robots["items"]
+        assert (rs010n["name"], rs010n["controller"], ur5["name"], ur5["controller"]) == (
+            "RS010N", "seed002", "UR5", "ur")
+        assert {p["name"]: p["value"] for p in ur5["parameters"]}["tool.z"] == 31.0
+        assert campaigns["count"] == 3 and all(x["status"] == "closed" for x in campaigns["items"])
+        assert [x["n_poses"] for x in campaigns["items"]] == [50, 25, 1000]
+        assert campaigns["items"][2]["instrument"] == "laser_tracker"
+        assert [r["scheme"] for r in runs["items"]] == ["full", "d10", "t10"] * 2
+        assert [r["scheme_label"] for r in runs["items"]] == ["full", "D-10", "T-10",
+                                                             "full", "direct (24)", "re-identified (24)"]
+        first, second = runs["items"][:3], runs["items"][3:]
+        assert len({r["validation_campaign_id"] for r in first}) == 1
+        assert all(r["split"] == {"fraction": 0.8, "seed": 0} and r["robot_id"] == ur5["id"] for r in second)
         for r in runs["items"]:
             assert wait_for_job(c, r["job_id"], timeout=90)["status"] == "succeeded"
-        comp = c.get("/api/runs/compare", params={"ids": ",".join(str(r["id"]) for r in runs["items"])})
-        assert comp.status_code == 200 and len(comp.json()["runs"]) == 3
+        for group in (first, second):
+            comp = c.get("/api/runs/compare", params={"ids": ",".join(str(r["id"]) for r in group)})
+            assert comp.status_code == 200 and len(comp.json()["runs"]) == 3
+        exports = c.get(f"/api/runs/{second[1]['id']}/exports").json()["items"]
+        assert exports[0]["name"] == "ur-yaml" and exports[0]["available"] is True
+        # the real tracker data, 200 held-out poses: the full model validates well below the nominal's error
+        after = c.get(f"/api/runs/{second[0]['id']}").json()["result"]["validation"]
+        assert after["n_poses"] == 200 and after["after"]["mean"] < 0.2 < after["before"]["mean"]
         factory = c.app.state.session_factory
         first = counts(factory)
     with TestClient(create_app(make_settings(tmp_path, seed_demo=True, workers=0))) as c:

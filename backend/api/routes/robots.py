@@ -21,10 +21,12 @@ def builtin_robots() -> list[str]:
 
 @router.post("/api/robots", summary="Create a robot", status_code=status.HTTP_201_CREATED,
              response_model=RobotRead, dependencies=[WriteGuard],
-             responses={422: {"description": "unknown built-in or a malformed robot file / table (names the field)"}})
+             responses={422: {"description": "unknown built-in or a malformed robot file / table / URDF (names the "
+                                             "field, joint or link)"}})
 def create_robot(body: RobotCreate, session: SessionDep) -> RobotRead:
-    """From a built-in (optional tool override, mm / deg), a robocal robot file, or a DH/MDH
-    table. The new robot is version 1 of its own lineage."""
+    """From a built-in (optional tool override, mm / deg), a robocal robot file, a DH/MDH
+    table, or a URDF (its serial chain; the text is kept for the URDF export unless converted
+    to MDH). The new robot is version 1 of its own lineage."""
     return service.create_robot(session, body=body)
 
 
@@ -46,11 +48,15 @@ def get_robot(robot_id: RobotIdPath, session: SessionDep) -> RobotRead:
             responses={200: {"description": "edited in place (not yet used by a run)"},
                        201: {"description": "the robot was locked: a new version of its lineage", "model": RobotRead},
                        404: {"description": "unknown robot id"},
-                       409: {"description": "the edit would change the joint count of a robot with campaigns"}})
+                       409: {"description": "the edit would change the joint count of a robot with campaigns"},
+                       422: {"description": "a malformed robot file, an unknown controller profile or one that "
+                                            "cannot take the arm, a compensable name it cannot hold (names the "
+                                            "key and the name)"}})
 def update_robot(robot_id: RobotIdPath, body: RobotUpdate, session: SessionDep, response: Response) -> RobotRead:
-    """Replace the robot file. While no run used the robot it is edited in place (200);
-    once locked, the edit becomes a new version (same `lineage_id`, `version + 1`, 201)."""
-    robot, created = service.update_robot(session, robot_id=robot_id, robot_file=body.robot_file)
+    """Replace the robot file, or change its controller profile and/or compensable set. While
+    no run used the robot it is edited in place (200); once locked, the edit becomes a new
+    version (same `lineage_id`, `version + 1`, 201)."""
+    robot, created = service.update_robot(session, robot_id=robot_id, body=body)
     if created:
         response.status_code = status.HTTP_201_CREATED
     return robot

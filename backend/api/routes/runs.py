@@ -2,27 +2,28 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from robocal.schemes import SCHEMES
-
+from ...schemas.controllers import SchemeList
 from ...schemas.jobs import JobRead
-from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunSummary, SchemeList, SchemeRead
+from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunSummary
 from ...services import runs as service
+from ...services.robots import robot_schemes
 from ..deps import SessionDep, SettingsDep, WriteGuard
-from ..params import CampaignIdQuery, RobotIdQuery, RunIdPath
+from ..params import CampaignIdQuery, LabelRobotIdQuery, RobotIdQuery, RunIdPath
 from ..routing import IdRoute
 
 router = APIRouter(route_class=IdRoute, tags=["runs"])
 
 
-@router.get("/api/schemes", summary="List the compensation schemes", response_model=SchemeList)
-def list_schemes() -> SchemeList:
-    """The schemes a run takes (`scheme`), in display order, with a short label and a title."""
-    items = [SchemeRead.model_validate(asdict(s)) for s in SCHEMES]
+@router.get("/api/schemes", summary="List the compensation schemes", response_model=SchemeList,
+            responses={404: {"description": "unknown robot id"}})
+def list_schemes(session: SessionDep, robot_id: LabelRobotIdQuery = None) -> SchemeList:
+    """The schemes a run takes (`scheme`), in display order, with a short label and a title;
+    with `robot_id`, labelled for that robot ("T-10" on an RS010N, "re-identified (24)" on a UR5)."""
+    items = robot_schemes(session, robot_id=robot_id)
     return SchemeList(items=items, count=len(items))
 
 
