@@ -1,8 +1,10 @@
 /* Shared helpers of the dashboard pages (window.RC): REST calls with readable errors, the
    write token, DOM building, number formatting, CSV downloads of plotted numbers, Plotly
    defaults and job polling. Numbers are shown as the API sends them, in the units it names
-   (mm / deg); the scheme names, labels and titles come from GET /api/schemes, and which runs
-   compare from each run's `validation_key`. No framework, no network access beyond the
+   (mm / deg); the scheme names come from GET /api/schemes, their labels and titles from each
+   run's `scheme_label` and its robot's `schemes` (labelled by the robot's controller profile:
+   "T-10" on an RS010N, "re-identified (24)" on a UR5), and which runs compare from each run's
+   `validation_key`. No framework, no network access beyond the
    workbench. */
 (function () {
   "use strict";
@@ -11,6 +13,7 @@
   const TOKEN_KEY = "robocal.token";
   const BEFORE_LABEL = "before (nominal)";
   const SCHEMES = [];   // GET /api/schemes: [{name, label, title, needs_compensable}], in display order
+  const ROBOT_SCHEMES = new Map();   // robot id -> RobotRead.schemes (labels of its controller profile)
   const FINISHED = ["succeeded", "failed", "cancelled"];
 
   // --- REST ------------------------------------------------------------------------------
@@ -175,11 +178,26 @@
     return h("time", { datetime: iso, title: iso }, text);
   }
 
-  function schemeOf(name) { return SCHEMES.find((s) => s.name === name) || null; }
+  /** Remember robots' scheme labels (RobotRead.schemes) for the labels of their runs; returns the list. */
+  function useRobots(robots) {
+    for (const r of robots || []) if (r && Array.isArray(r.schemes)) ROBOT_SCHEMES.set(r.id, r.schemes);
+    return robots;
+  }
 
-  function schemeLabel(name) { return name === "before" ? BEFORE_LABEL : (schemeOf(name) || { label: name }).label; }
+  /** The scheme `name` as robot `robotId` labels it (when its schemes are known), else the generic one. */
+  function schemeOf(name, robotId) {
+    const own = ROBOT_SCHEMES.get(robotId);
+    return (own && own.find((s) => s.name === name)) || SCHEMES.find((s) => s.name === name) || null;
+  }
 
-  function schemeTitle(name) { return (schemeOf(name) || { title: "" }).title; }
+  function schemeLabel(name, robotId) { return name === "before" ? BEFORE_LABEL : (schemeOf(name, robotId) || { label: name }).label; }
+
+  function schemeTitle(name, robotId) { return (schemeOf(name, robotId) || { title: "" }).title; }
+
+  /** A run's scheme label: the API's `scheme_label` (its robot's controller names it). */
+  function runScheme(run) { return run.scheme_label || schemeLabel(run.scheme, run.robot_id); }
+
+  function runTitle(run) { return schemeTitle(run.scheme, run.robot_id); }
 
   /** Position of a scheme in the API's order (unknown names last). */
   function schemeOrder(name) { const i = SCHEMES.findIndex((s) => s.name === name); return i < 0 ? SCHEMES.length : i; }
@@ -189,7 +207,7 @@
     .then((d) => { SCHEMES.splice(0, SCHEMES.length, ...d.items); return SCHEMES; })
     .catch((e) => { console.error("GET /api/schemes:", e); return SCHEMES; });
 
-  function runLabel(run) { return `#${run.id} ${schemeLabel(run.scheme)}`; }
+  function runLabel(run) { return `#${run.id} ${runScheme(run)}`; }
 
   function badge(status) {
     const s = status || "unknown";
@@ -379,7 +397,8 @@
   window.RC = {
     ROOT, SCHEMES, FINISHED, COLORS, EXTRA, ApiError,
     api, url, token, setToken, h, append, byId, fill, loading, empty, errorBox, showError, clear, link, table,
-    finite, num, sig, decimalsFor, pct, date, schemesReady, schemeLabel, schemeTitle, schemeOrder, runLabel, badge,
+    finite, num, sig, decimalsFor, pct, date, schemesReady, useRobots, schemeLabel, schemeTitle, schemeOrder,
+    runScheme, runTitle, runLabel, badge,
     validationText, comparableGroups, compareHref,
     toCsv, download, csvButton, plot, axis, baseLayout, pollJob, jobBox, submitting, options, ready,
   };

@@ -197,12 +197,32 @@
   }
 
   // --- start a run ----------------------------------------------------------------------------
+  /** Label the scheme options as robot version `id` does (its controller profile and set: "T-10"
+      on an RS010N, "re-identified (24)" on a UR5); a scheme the version cannot run is disabled. */
+  function labelSchemes(id) {
+    const r = robots.find((x) => x.id === id) || (robot && robot.id === id ? robot : null);
+    const list = r && Array.isArray(r.schemes) ? r.schemes : RC.SCHEMES;
+    const sel = byId("run-scheme");
+    for (const opt of sel.options) {
+      const s = list.find((x) => x.name === opt.value);
+      if (!s) continue;
+      const cut = s.title.indexOf(": ");
+      opt.textContent = `${s.label} — ${cut < 0 ? s.title : s.title.slice(cut + 2)}`;
+      opt.title = s.title;
+      opt.disabled = Boolean(s.needs_compensable && r && !(r.compensable || []).length);
+    }
+    if (sel.selectedOptions[0] && sel.selectedOptions[0].disabled) sel.value = "full";
+    sel.disabled = false;
+  }
+
   function setupRunForm() {
     const form = byId("run-form");
     const n = robot ? robot.n_joints : null;
     const lineage = robots.filter((r) => robot && r.lineage_id === robot.lineage_id);
     RC.options(byId("run-robot"), (lineage.length ? lineage : robots.filter((r) => r.id === campaign.robot_id))
       .map((r) => [r.id, `#${r.id} ${r.name} v${r.version}${r.id === campaign.robot_id ? " (campaign's)" : ""}`]), campaign.robot_id);
+    labelSchemes(Number(byId("run-robot").value));
+    byId("run-robot").addEventListener("change", () => labelSchemes(Number(byId("run-robot").value)));
     const robotJoints = new Map(robots.map((r) => [r.id, r.n_joints]));
     const others = campaigns.filter((c) => c.id !== campaignId && c.n_poses > 0 && (n === null || robotJoints.get(c.robot_id) === n));
     const sel = byId("run-validation-select");
@@ -276,11 +296,12 @@
       return;
     }
     document.title = `${campaign.name} · robocal`;
-    // the scheme labels come from GET /api/schemes: wait for them before any run is named
+    // scheme labels: each run's own and its robot's (GET /api/robots), GET /api/schemes for the rest
     const [r, rs, cs, runList] = await Promise.allSettled([
       api(`/api/robots/${campaign.robot_id}`), api("/api/robots"), api("/api/campaigns"), api("/api/runs"), RC.schemesReady]);
     robot = r.status === "fulfilled" ? r.value : null;
-    robots = rs.status === "fulfilled" ? rs.value.items : (robot ? [robot] : []);
+    robots = RC.useRobots(rs.status === "fulfilled" ? rs.value.items : (robot ? [robot] : []));
+    RC.useRobots(robot ? [robot] : []);
     campaigns = cs.status === "fulfilled" ? cs.value.items : [campaign];
     runs = runList.status === "fulfilled" ? runList.value.items : [];
     renderHead();

@@ -13,9 +13,11 @@
     return raw.split(",").map((t) => t.trim()).filter(Boolean);
   }
 
-  /** Display series: "before" then the runs in the API's scheme order (GET /api/schemes). */
-  function seriesOf(data) {
-    const runs = data.runs.slice().sort((a, b) => RC.schemeOrder(a.scheme) - RC.schemeOrder(b.scheme) || a.id - b.id);
+  /** Display series: "before" then the runs in the API's scheme order (GET /api/schemes),
+      each labelled as GET /api/runs names it (`scheme_label`: its robot's controller labels). */
+  function seriesOf(data, listed) {
+    const known = new Map(listed.map((r) => [r.id, r]));
+    const runs = data.runs.map((r) => Object.assign({}, known.get(r.id) || {}, r)).sort((a, b) => RC.schemeOrder(a.scheme) - RC.schemeOrder(b.scheme) || a.id - b.id);
     const used = new Map();
     const series = [{ key: "before", label: RC.schemeLabel("before"), color: RC.COLORS.before, stats: data.before, run: null }];
     runs.forEach((r, i) => {
@@ -152,8 +154,8 @@
       return;
     }
     RC.clear("compare-loading");
-    const series = seriesOf(data);
     const runs = await runsP;
+    const series = seriesOf(data, runs);
     const first = runs.find((r) => r.id === data.runs[0].id);
     fill("compare-head", h("h1", {}, "Compare schemes ", h("span", { class: "sub" }, series.slice(1).map((s) => s.label).join(" · "))),
       h("div", { class: "meta" }, h("span", {}, h("b", {}, "validation poses"), String(data.pose_ids.length)),

@@ -2,7 +2,7 @@
 (function () {
   "use strict";
   const RC = window.RC;
-  const { api, h, byId, fill, link, table, num, date, badge, schemeLabel } = RC;
+  const { api, h, byId, fill, link, table, num, date, badge } = RC;
   const RECENT = 30;
   let robots = [];
   let campaigns = [];
@@ -50,7 +50,7 @@
     };
     fill("runs-list", table([
       { label: "run", num: true, render: (r) => link(`/runs/${r.id}`, `#${r.id}`) },
-      { label: "scheme", render: (r) => h("span", { title: RC.schemeTitle(r.scheme) }, schemeLabel(r.scheme)) },
+      { label: "scheme", render: (r) => h("span", { title: RC.runTitle(r) }, RC.runScheme(r)) },
       { label: "status", render: (r) => badge(r.status) },
       { label: "robot", render: (r) => link(`/robots/${r.robot_id}`, robotName(r.robot_id)) },
       { label: "identified on", render: (r) => link(`/campaigns/${r.campaign_id}`, `campaign #${r.campaign_id}`, { title: campaignName(r.campaign_id) }) },
@@ -97,7 +97,7 @@
 
   async function loadAll() {
     const [r, c] = await Promise.allSettled([api("/api/robots"), api("/api/campaigns"), RC.schemesReady]);
-    if (r.status === "fulfilled") { robots = r.value.items; renderRobots(); } else RC.showError("robots-list", r.reason, "GET /api/robots");
+    if (r.status === "fulfilled") { robots = RC.useRobots(r.value.items); renderRobots(); } else RC.showError("robots-list", r.reason, "GET /api/robots");
     if (c.status === "fulfilled") { campaigns = c.value.items; renderCampaigns(); } else RC.showError("campaigns-list", c.reason, "GET /api/campaigns");
     fillRobotSelects();
     await loadRuns();

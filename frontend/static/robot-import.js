@@ -1,5 +1,6 @@
 /* "Import a robot" form (home and robot pages): POST /api/robots from a built-in, a robocal
-   robot file or a pasted DH/MDH table; on 201 go to the new robot's page. */
+   robot file, a pasted DH/MDH table or a URDF; on 201 go to the new robot's page (which shows
+   the import's warnings). */
 (function () {
   "use strict";
   const { api, byId, options, submitting, url } = window.RC;
@@ -53,6 +54,22 @@
     return { dh_table: table };
   }
 
+  async function urdfBody() {
+    const file = byId("import-urdf-input").files[0];
+    const text = file ? await file.text() : byId("import-urdf-text").value;
+    if (!text.trim()) throw new Error("URDF: choose a .urdf file or paste its content");
+    const tcp = byId("import-urdf-tcp").value.trim();
+    const name = byId("import-urdf-name").value.trim();
+    return { urdf: { text, tcp_link: tcp || null, name: name || null, as_mdh: byId("import-urdf-mdh").checked } };
+  }
+
+  function body(s) {
+    if (s === "builtin") return builtinBody();
+    if (s === "file") return fileBody();
+    if (s === "urdf") return urdfBody();
+    return dhBody();
+  }
+
   async function init() {
     const form = byId("robot-import-form");
     if (!form) return;
@@ -68,9 +85,7 @@
     form.addEventListener("submit", (ev) => {
       ev.preventDefault();
       submitting(form, byId("robot-import-error"), async () => {
-        const s = source(form);
-        const body = s === "builtin" ? builtinBody() : s === "file" ? await fileBody() : dhBody();
-        const robot = await api("/api/robots", { method: "POST", json: body });
+        const robot = await api("/api/robots", { method: "POST", json: await body(source(form)) });
         window.location.href = url(`/robots/${robot.id}`);
       });
     });

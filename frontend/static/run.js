@@ -1,6 +1,7 @@
 /* Run page: live job progress, then the result: validation summary, per-point residuals,
    identified parameters with σ, identifiability (singular values, O1–O5, redundant and
-   unobservable parameters), convergence, exports, controller table and the 3D view. */
+   unobservable parameters), convergence, compensated targets, "Load into the controller"
+   (the controller's files and its parameter table: run-controller.js) and the 3D view. */
 (function () {
   "use strict";
   const RC = window.RC;
@@ -13,17 +14,18 @@
   function renderHead() {
     const o = run.options || {};
     fill("run-head",
-      h("h1", {}, `Run #${run.id} `, h("span", { class: "sub", title: RC.schemeTitle(run.scheme) }, `${RC.schemeLabel(run.scheme)} scheme`), " ", h("span", { id: "run-status" }, badge(run.status))),
+      h("h1", {}, `Run #${run.id} `, h("span", { class: "sub", title: RC.runTitle(run) }, `${RC.runScheme(run)} scheme`), " ", h("span", { id: "run-status" }, badge(run.status))),
       h("div", { class: "meta" },
         h("span", {}, h("b", {}, "robot"), link(`/robots/${run.robot_id}`, robot ? `#${robot.id} ${robot.name} v${robot.version}` : `#${run.robot_id}`)),
         h("span", {}, h("b", {}, "identified on"), link(`/campaigns/${run.campaign_id}`, `campaign #${run.campaign_id}`)),
         h("span", {}, h("b", {}, "validated on"), run.validation_campaign_id ? link(`/campaigns/${run.validation_campaign_id}`, `campaign #${run.validation_campaign_id}`) : RC.validationText(run)),
+        run.controller ? h("span", { id: "run-controller" }, h("b", {}, "controller"), h("code", { title: robot && robot.controller_title ? robot.controller_title : null }, run.controller)) : null,
         h("span", {}, h("b", {}, "loss"), o.loss || "linear"),
         h("span", {}, h("b", {}, "noise σ"), o.noise_mm ? `${o.noise_mm} mm` : "estimated"),
         o.parameters ? h("span", {}, h("b", {}, "parameters"), `${o.parameters.length} chosen`) : null,
         h("span", {}, h("b", {}, "created"), RC.date(run.created_at, true)),
         h("span", {}, h("b", {}, "finished"), RC.date(run.finished_at, true))),
-      h("p", { class: "hint" }, RC.schemeTitle(run.scheme)));
+      h("p", { class: "hint" }, RC.runTitle(run)));
   }
 
   function seconds(a, b) {
@@ -75,7 +77,7 @@
         return;
       }
     }
-    if (run.result) renderResult();
+    if (run.result) await renderResult();
     else showNoResult(job);
   }
 
@@ -101,7 +103,7 @@
     fill("summary-cards",
       card("before: nominal model", num(v.before.mean, 3), "mm mean", `nominal frames; RMS ${num(v.before.rms, 3)}, max ${num(v.before.max, 3)} mm`, "card-before"),
       v.registered ? card("frames registered", num(v.registered.mean, 3), "mm mean", `nominal kinematics with instrument→base and tool fitted; RMS ${num(v.registered.rms, 3)}, max ${num(v.registered.max, 3)} mm`, "card-registered") : null,
-      card(`after: ${RC.schemeLabel(run.scheme)}`, num(v.after.mean, 3), "mm mean", null, "card-after-mean"),
+      card(`after: ${RC.runScheme(run)}`, num(v.after.mean, 3), "mm mean", null, "card-after-mean"),
       card("after RMS", num(v.after.rms, 3), "mm", null, "card-after-rms"),
       card("after p95", num(v.after.p95, 3), "mm"),
       card("after max", num(v.after.max, 3), "mm", null, "card-after-max"),
@@ -136,7 +138,7 @@
     const after = norms(v.errors_after_mm);
     RC.plot("plot-residuals", [
       { type: "scatter", mode: "markers+lines", name: "before", x: ids, y: before, line: { color: RC.COLORS.before, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>before</extra>" },
-      { type: "scatter", mode: "markers+lines", name: `after (${RC.schemeLabel(run.scheme)})`, x: ids, y: after, line: { color: RC.COLORS[run.scheme] || RC.COLORS.full, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>after</extra>" },
+      { type: "scatter", mode: "markers+lines", name: `after (${RC.runScheme(run)})`, x: ids, y: after, line: { color: RC.COLORS[run.scheme] || RC.COLORS.full, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>after</extra>" },
     ], { xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.axis("|e| (mm)", { type: "log", dtick: 1 }), legend: { orientation: "h", y: 1.12 } });
     fill("residuals-csv", RC.csvButton("residuals-csv-button", `run-${run.id}-per-point-error.csv`, () => ({
       header: ["pose_id", "before_mm", "after_mm"], rows: ids.map((id, i) => [id, before[i], after[i]]) })));
@@ -243,24 +245,7 @@
     fill("history-csv", RC.csvButton("history-csv-button", `run-${run.id}-history.csv`, () => ({ header: ["step", "cost_mm2"], rows: hist.map((c, i) => [i + 1, c]) })));
   }
 
-  function renderController(res) {
-    const rows = res.controller_table || [];
-    fill("controller-box", RC.table([
-      { label: "parameter", render: (r) => h("code", {}, r.name) },
-      { label: "unit", render: (r) => r.unit },
-      { label: "nominal", num: true, render: (r) => num(r.nominal, r.unit === "deg" ? 5 : 4) },
-      { label: "compensated", num: true, render: (r) => num(r.compensated, r.unit === "deg" ? 5 : 4) },
-      { label: "Δ", num: true, render: (r) => `${r.delta >= 0 ? "+" : ""}${num(r.delta, r.unit === "deg" ? 5 : 4)}` },
-    ], rows, { id: "controller-table", empty: "This scheme gives the controller no parameter table." }));
-    fill("controller-csv", h("a", { href: RC.url(`/api/runs/${run.id}/controller-table.csv`), download: `run-${run.id}-controller-table.csv` }, "CSV from the API"));
-  }
-
-  function renderExports() {
-    fill("exports",
-      h("li", {}, h("a", { id: "export-robot-file", href: RC.url(`/api/runs/${run.id}/robot-file`), download: `run-${run.id}-robot.json` }, "Calibrated robot file (JSON, mm / deg)"),
-        h("span", { class: "hint" }, " — the model this scheme gives the controller")),
-      h("li", {}, h("a", { id: "export-controller-csv", href: RC.url(`/api/runs/${run.id}/controller-table.csv`), download: `run-${run.id}-controller-table.csv` }, "Controller parameter table (CSV)"),
-        h("span", { class: "hint" }, " — name, nominal, compensated, delta, unit")));
+  function setupTargets() {
     const form = byId("targets-form");
     form.addEventListener("submit", (ev) => {
       ev.preventDefault();
@@ -288,8 +273,8 @@
     byId("params-show-fixed").addEventListener("change", () => renderParams(res));
     renderIdentifiability(res);
     renderHistory(res);
-    renderController(res);
-    renderExports();
+    setupTargets();
+    return window.RunController.render(run);
   }
 
   // --- 3D view --------------------------------------------------------------------------------
@@ -334,8 +319,8 @@
       return;
     }
     await RC.schemesReady;
-    document.title = `Run ${run.id} (${RC.schemeLabel(run.scheme)}) · robocal`;
-    try { robot = await api(`/api/robots/${run.robot_id}`); } catch (e) { robot = null; }
+    try { robot = RC.useRobots([await api(`/api/robots/${run.robot_id}`)])[0]; } catch (e) { robot = null; }
+    document.title = `Run ${run.id} (${RC.runScheme(run)}) · robocal`;
     renderHead();
     await renderViewer();
     await followJob();

@@ -168,7 +168,7 @@ def workbench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Workbench]:
 
 @pytest.fixture(scope="session")
 def demo_workbench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Workbench]:
-    """A fresh workbench whose empty database got the demo (RS010N, two campaigns, three runs)."""
+    """A fresh workbench whose empty database got the demo (RS010N and UR5, three campaigns, six runs)."""
     bench = start_workbench(tmp_path_factory.mktemp("demo-workbench"), seed_demo=True)
     try:
         yield bench

@@ -2,7 +2,8 @@
 
 1. The engineer's path, through the pages' forms: import a UR5 (tool z = 31 mm), create a
    campaign, preview (the server's reading: layout, first 20 poses, which the point table then
-   shows) and upload the shipped 1000-pose tracker grid, start a D-10 and a T-10 run, watch
+   shows) and upload the shipped 1000-pose tracker grid, start a direct and a re-identified run
+   (d10 / t10: "direct (24)" / "re-identified (24)" on a UR5, whose controller holds 24 terms), watch
    each run page's job progress finish, open their comparison from the home page: every
    histogram bar (read from the Plotly graph div's `data`) equals `GET /api/runs/compare`'s
    counts exactly, and the summary table shows the API's statistics as the page rounds them.
@@ -11,8 +12,9 @@
    calibrated arm's/error lines' orange and the measured points' green of `backend.viewer.scene`.
 3. No request of any test page leaves the workbench: every URL (websockets included) has host
    127.0.0.1/localhost and the app's or the viewer's port.
-4. A fresh `robocal serve` with its demo: the home page lists the demo robot, campaigns and runs;
-   the comparison of the three demo runs renders histograms equal to the API's.
+4. A fresh `robocal serve` with its demo: the home page lists the demo robots (RS010N, UR5),
+   campaigns and runs, each run under its robot's scheme label ("T-10" / "re-identified (24)");
+   the comparison of each robot's three demo runs renders histograms equal to the API's.
 5. Error states: a CSV with a bad cell shows the API's line/column message, in the preview (the
    server's, on choosing the file) and on upload; a run whose job failed shows the job's error
    on its page.
@@ -99,7 +101,7 @@ def api_upload(bench: Workbench, campaign_id: int, name: str, content: bytes, **
 
 
 def api_runs(bench: Workbench) -> tuple[int, int, int]:
-    """(robot, D-10 run, T-10 run) on the UR5 grid: the engineer's path's, or made through the API."""
+    """(robot, d10 run, t10 run) on the UR5 grid: the engineer's path's, or made through the API."""
     if "runs" in STATE and STATE.get("bench") is bench:
         return STATE["robot"], *STATE["runs"]
     robot, campaign = api_ur5_campaign(bench, "UR5 grid 1000 (API)")
@@ -346,7 +348,7 @@ def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Wor
     row0 = table_rows(page, "#points-table")[0]
     assert row0[1] == first["pose_id"] and row0[8:11] == [js_fixed(first[k], 3) for k in ("x_mm", "y_mm", "z_mm")]
 
-    # a D-10 and a T-10 run from the campaign page, each watched to the end on its run page
+    # a d10 and a t10 run from the campaign page, each watched to the end on its run page
     runs: dict[str, dict] = {}
     for scheme in ("d10", "t10"):
         run_id = start_run_from_campaign_page(page, bench, campaign_id, scheme)
@@ -380,8 +382,10 @@ def test_engineer_path_upload_runs_and_compare(page, page_errors, workbench: Wor
         comparison = check(c.get("/api/runs/compare", params={"ids": f"{d10},{t10}"}), 200)
     assert len(comparison["pose_ids"]) == 200
     assert_histograms_equal_api(page, comparison, 200)
-    assert_summary_equals_api(page, comparison, {"before": "before (nominal)", str(d10): f"#{d10} D-10",
-                                                 str(t10): f"#{t10} T-10"})
+    # a UR5's controller holds all 24 DH terms: its schemes are named so (never "D-10" / "T-10")
+    assert (runs["d10"]["scheme_label"], runs["t10"]["scheme_label"]) == ("direct (24)", "re-identified (24)")
+    assert_summary_equals_api(page, comparison, {"before": "before (nominal)", str(d10): f"#{d10} direct (24)",
+                                                 str(t10): f"#{t10} re-identified (24)"})
     assert re.search(r"validation poses\s*200(?!\d)", page.text_content("#compare-head .meta"))
     assert not page_errors.exceptions, page_errors.exceptions
     page.screenshot(path=str(screenshots_dir / "compare.png"), full_page=True)
@@ -424,8 +428,8 @@ def test_pages_show_the_seeded_demo(page, page_errors, demo_workbench: Workbench
         robots = check(c.get("/api/robots"), 200)["items"]
         campaigns = check(c.get("/api/campaigns"), 200)["items"]
         runs = check(c.get("/api/runs"), 200)["items"]
-    assert [r["name"] for r in robots] == ["RS010N"] and len(campaigns) == 2
-    assert sorted(r["scheme"] for r in runs) == ["d10", "full", "t10"]
+    assert [r["name"] for r in robots] == ["RS010N", "UR5"] and len(campaigns) == 3
+    assert sorted(r["scheme"] for r in runs) == sorted(["d10", "full", "t10"] * 2)
     for r in runs:
         assert wait_for_job(bench, r["job_id"], timeout=150)["status"] == "succeeded"
     with bench.api() as c:
@@ -434,32 +438,39 @@ def test_pages_show_the_seeded_demo(page, page_errors, demo_workbench: Workbench
     page.goto(bench.url + "/")
     page.wait_for_selector("#runs-table")
     page.wait_for_selector("#compare-links a.compare-link")
-    assert "RS010N" in page.text_content("#robots-table")
+    assert "RS010N" in page.text_content("#robots-table") and "UR5" in page.text_content("#robots-table")
     campaign_rows = table_rows(page, "#campaigns-table")
     assert sorted(row[1] for row in campaign_rows) == sorted(c["name"] for c in campaigns)
     assert all(row[4] == "closed" for row in campaign_rows)
     run_rows = {row[0]: row for row in table_rows(page, "#runs-table")}
-    label = {"full": "full", "d10": "D-10", "t10": "T-10"}
+    # each robot's controller names the schemes: seed 002's ten on the RS010N, UR's 24 DH terms on the UR5
+    names = {r["id"]: r["name"] for r in robots}
+    label = {"RS010N": {"full": "full", "d10": "D-10", "t10": "T-10"},
+             "UR5": {"full": "full", "d10": "direct (24)", "t10": "re-identified (24)"}}
     assert sorted(run_rows) == sorted(f"#{r['id']}" for r in runs)
     for r in runs:
         row = run_rows[f"#{r['id']}"]
         v = r["summary"]["validation"]   # the listing carries summaries (GET /api/runs/{id}: the result)
-        assert row[1] == label[r["scheme"]] and row[2] == "succeeded", row
+        assert row[1] == label[names[r["robot_id"]]][r["scheme"]] == r["scheme_label"] and row[2] == "succeeded", row
         assert row[6:10] == [js_fixed(v["before"]["mean"], 3), js_fixed(v["after"]["mean"], 3),
                              js_fixed(v["after"]["rms"], 3), js_fixed(v["after"]["max"], 3)], row
 
-    ids = sorted(r["id"] for r in runs)
-    page.locator("#compare-links a.compare-link").first.click()
-    page.wait_for_url(re.compile(r"/compare\?ids="))
-    assert sorted(int(i) for i in page.url.split("ids=")[1].split(",")) == ids
-    wait_for_histograms(page)
-    with bench.api() as c:
-        comparison = check(c.get("/api/runs/compare", params={"ids": ",".join(map(str, ids))}), 200)
-    assert len(comparison["pose_ids"]) == 25
-    assert_histograms_equal_api(page, comparison, 25)
-    labels = {"before": "before (nominal)"}
-    labels.update({str(r["id"]): f"#{r['id']} {label[r['scheme']]}" for r in runs})
-    assert_summary_equals_api(page, comparison, labels)
+    # one comparison link per robot's three runs (validated on the same poses); each renders the API's numbers
+    for robot, n_poses in (("RS010N", 25), ("UR5", 200)):
+        ids = sorted(r["id"] for r in runs if names[r["robot_id"]] == robot)
+        page.goto(bench.url + "/")
+        link = page.locator(f"#compare-links a.compare-link[href$='/compare?ids={','.join(map(str, ids))}']")
+        link.wait_for()
+        link.click()
+        page.wait_for_url(re.compile(r"/compare\?ids="))
+        wait_for_histograms(page)
+        with bench.api() as c:
+            comparison = check(c.get("/api/runs/compare", params={"ids": ",".join(map(str, ids))}), 200)
+        assert len(comparison["pose_ids"]) == n_poses
+        assert_histograms_equal_api(page, comparison, n_poses)
+        labels = {"before": "before (nominal)"}
+        labels.update({str(r["id"]): f"#{r['id']} {label[robot][r['scheme']]}" for r in runs if r["id"] in ids})
+        assert_summary_equals_api(page, comparison, labels)
     assert not page_errors.exceptions, page_errors.exceptions
 
 
