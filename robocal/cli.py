@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controllers import controller_file, export_names
+from .measure.camera import commands as camera_commands  # imports no OpenCV until a camera command runs
 from .measure.sets import MeasurementSet
 from .schemes import SCHEME_NAMES
 
@@ -332,6 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "or a controller file")
     cnv.add_argument("-o", "--output", default=None, metavar="FILE", help="file to write (default: stdout)")
     cnv.add_argument("--tcp-link", default=None, help="a .urdf ROBOT: the link its chain ends at")
+    camera_commands.register(sub)
     _register_plugins(sub)
     return parser
 

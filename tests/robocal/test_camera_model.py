@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -179,8 +180,8 @@ def test_chessboard_detection_order_and_accuracy(vga_renderer, roll):
     assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.06
     # whichever order OpenCV picked here, the reorder step reads the colours: handed the
     # reversed corners it restores the printed order, handed the right order it keeps it
-    np.testing.assert_array_equal(BOARD._oriented(image, truth[::-1].copy()), truth)
-    np.testing.assert_array_equal(BOARD._oriented(image, truth.copy()), truth)
+    np.testing.assert_array_equal(BOARD.oriented(image, truth[::-1].copy()), truth)
+    np.testing.assert_array_equal(BOARD.oriented(image, truth.copy()), truth)
 
 
 def test_circle_grid_detection_accuracy():
@@ -208,6 +209,30 @@ def test_detection_statuses(vga_renderer):
     assert 9 <= n < 54
     with pytest.raises(ValueError, match="8-bit image"):
         BOARD.detect(blank.astype(float))
+
+
+def test_time_budget_decides_the_full_resolution_search(monkeypatch):
+    """Above 1024 px the classic detector first runs on the halved image; the full image only
+    when its predicted time fits the budget (the reason says when it was skipped). Up to 1024
+    px the image itself is searched whatever the budget: OpenCV's own call, never a skip."""
+    calls = []
+    real = cv2.findChessboardCorners
+
+    def spy(image: np.ndarray, *args: object, **kwargs: object) -> object:
+        calls.append(image.shape)
+        return real(image, *args, **kwargs)
+
+    monkeypatch.setattr(cv2, "findChessboardCorners", spy)
+    blank = np.full((1536, 2048), 90, np.uint8)
+    det = BOARD.detect(blank, budget_s=0.0)
+    assert calls == [(768, 1024)] and det.status is DetectionStatus.NOT_FOUND
+    assert det.reason.startswith("no 9x6 chessboard found; the full-resolution classic search was skipped (predicted")
+    calls.clear()
+    det = BOARD.detect(blank, budget_s=60.0)
+    assert calls == [(768, 1024), (1536, 2048)] and det.reason == "no 9x6 chessboard found"
+    calls.clear()
+    BOARD.detect(np.full((480, 640), 90, np.uint8), budget_s=0.0)
+    assert calls == [(480, 640)]
 
 
 # --- intrinsic calibration ----------------------------------------------------------------

@@ -39,9 +39,10 @@ from ...io.csvtable import Source, read_csv_table
 from ...typing import ArrayLike, FloatArray
 from ...units import ANGLE_UNITS, LENGTH_UNITS, Quantity, angle_scale, scale_for
 from ..sets import MeasurementSet
-from .board import Board, Detection, DetectionStatus
+from .detection import Detection, DetectionStatus
 from .model import CameraIntrinsics
 from .pose import BoardPose, PoseError, camera_measurements, estimate_board_pose
+from .targets import Board
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 MAX_UNZIPPED_BYTES = 4 * 1024**3
@@ -201,9 +202,9 @@ def measure_image(name: str, q: FloatArray, image: NDArray[np.uint8] | None, boa
     det = board.detect(image)
     if not det.found:
         return ImageRecord(name, q, det.status, det.reason, det)
-    assert det.image_points is not None, "an ok detection has its points"
+    p_board, uv = det.matched(board.object_points())   # all points, or a ChArUco view's subset
     try:
-        pose = estimate_board_pose(intrinsics, board.object_points(), det.image_points, max_rms_px=max_rms_px)
+        pose = estimate_board_pose(intrinsics, p_board, uv, max_rms_px=max_rms_px)
     except PoseError as exc:
         return ImageRecord(name, q, DetectionStatus.PNP_FAILED, str(exc), det)
     return ImageRecord(name, q, DetectionStatus.OK, "", det, pose)

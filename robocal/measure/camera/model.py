@@ -159,25 +159,45 @@ def project_board(intrinsics: CameraIntrinsics, T_cam_board: ArrayLike, p_board:
     return intrinsics.project(p_cam)
 
 
+def view_points(p_board: FloatArray, image_points: ArrayLike, ids: ArrayLike | None, k: int
+                ) -> tuple[FloatArray, FloatArray]:
+    """(board points (M, 3) mm, image points (M, 2) px) of view k: all of p_board in order when
+    `ids` is None, else its rows `ids` (M,) — a partial view (`Detection.ids`).
+
+    Raises:
+        ValueError: shapes or ids that do not fit (the message names the view).
+    """
+    pts = np.asarray(image_points, dtype=float)
+    if ids is None:
+        if pts.shape != (len(p_board), 2):
+            raise ValueError(f"view {k}: expected image points with shape ({len(p_board)}, 2), got {pts.shape}")
+        return p_board, pts
+    idx = np.asarray(ids, dtype=np.intp).ravel()
+    if pts.shape != (len(idx), 2) or idx.min(initial=0) < 0 or idx.max(initial=0) >= len(p_board):
+        raise ValueError(f"view {k}: expected ({len(idx)}, 2) image points for {len(idx)} point ids in "
+                         f"0..{len(p_board) - 1}, got shape {pts.shape}")
+    return p_board[idx], pts
+
+
 def reprojection_rms(intrinsics: CameraIntrinsics, T_cam_board: ArrayLike, p_board: ArrayLike,
-                     image_points: Sequence[ArrayLike]) -> FloatArray:
+                     image_points: Sequence[ArrayLike], *, ids: Sequence[ArrayLike | None] | None = None
+                     ) -> FloatArray:
     """Per-image RMS pixel distance between detected and projected points, (N,) px.
 
     Args:
         T_cam_board: (N, 4, 4) board poses, mm.
         p_board: (M, 3) board points, mm.
-        image_points: N arrays (M, 2) px, in the board's point order.
+        image_points: N arrays (M, 2) px, in the board's point order (or in the order of `ids`).
+        ids: N arrays (M_k,) of rows of p_board, or None entries / None: whole views.
     """
     T = check_shape("T_cam_board", T_cam_board, (4, 4)).reshape(-1, 4, 4)
-    if len(image_points) != len(T):
+    p = check_shape("p_board", p_board, (3,)).reshape(-1, 3)
+    if len(image_points) != len(T) or (ids is not None and len(ids) != len(T)):
         raise ValueError(f"expected {len(T)} image point arrays (one per pose), got {len(image_points)}")
-    uv = project_board(intrinsics, T, p_board)
     out = np.empty(len(T))
     for k, pts in enumerate(image_points):
-        pts = np.asarray(pts, dtype=float)
-        if pts.shape != uv.shape[1:]:
-            raise ValueError(f"image {k}: expected image points with shape {uv.shape[1:]}, got {pts.shape}")
-        out[k] = np.sqrt(np.mean(np.sum((pts - uv[k]) ** 2, axis=1)))
+        obj, uv = view_points(p, pts, None if ids is None else ids[k], k)
+        out[k] = np.sqrt(np.mean(np.sum((uv - project_board(intrinsics, T[k], obj)[0]) ** 2, axis=1)))
     return out
 
 
@@ -213,7 +233,8 @@ class IntrinsicCalibration:
 
 
 def calibrate_intrinsics(p_board: ArrayLike, image_points: Sequence[ArrayLike], image_size: tuple[int, int], *,
-                         model: str = "k1k2", guess: CameraIntrinsics | None = None) -> IntrinsicCalibration:
+                         model: str = "k1k2", guess: CameraIntrinsics | None = None,
+                         ids: Sequence[ArrayLike | None] | None = None) -> IntrinsicCalibration:
     """Zhang calibration of one camera from views of a planar board.
 
     Args:
@@ -222,6 +243,8 @@ def calibrate_intrinsics(p_board: ArrayLike, image_points: Sequence[ArrayLike], 
         image_size: (width, height), px.
         model: free distortion terms, one of `DISTORTION_MODELS` ('k1', 'k1k2', 'k1k2k3', 'k1k2p1p2').
         guess: start intrinsics (otherwise OpenCV's homography initialisation).
+        ids: partial views (ChArUco): N arrays (M_k ≥ 4,) of the rows of p_board that each view
+            holds (`Detection.ids`), None entries for whole views; None: every view whole.
 
     Raises:
         ValueError: unknown model, fewer than 3 views, or mismatched point arrays.
@@ -231,13 +254,15 @@ def calibrate_intrinsics(p_board: ArrayLike, image_points: Sequence[ArrayLike], 
     p = check_shape("p_board", p_board, (3,)).reshape(-1, 3)
     if len(image_points) < 3:
         raise ValueError(f"expected at least 3 views of the board, got {len(image_points)}")
-    img = []
+    if ids is not None and len(ids) != len(image_points):
+        raise ValueError(f"expected one id array per view, got {len(ids)} for {len(image_points)} views")
+    obj, img = [], []
     for k, pts in enumerate(image_points):
-        pts = np.asarray(pts, dtype=float)
-        if pts.shape != (len(p), 2):
-            raise ValueError(f"view {k}: expected image points with shape ({len(p)}, 2), got {pts.shape}")
-        img.append(pts.reshape(-1, 1, 2).astype(np.float32))
-    obj = [p.astype(np.float32).reshape(-1, 1, 3)] * len(img)
+        o, uv = view_points(p, pts, None if ids is None else ids[k], k)
+        if len(o) < 4:
+            raise ValueError(f"view {k}: expected at least 4 board points, got {len(o)}")
+        obj.append(o.astype(np.float32).reshape(-1, 1, 3))
+        img.append(uv.reshape(-1, 1, 2).astype(np.float32))
     flags = DISTORTION_MODELS[model]
     K0, d0 = np.eye(3), np.zeros(5)
     if guess is not None:
@@ -248,7 +273,7 @@ def calibrate_intrinsics(p_board: ArrayLike, image_points: Sequence[ArrayLike], 
         obj, img, tuple(int(s) for s in image_size), K0, d0, flags=flags, criteria=criteria)
     intr = CameraIntrinsics.from_opencv(K, d.ravel()[:5], image_size)
     T = np.stack([transform_from_rvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
-    per_image = reprojection_rms(intr, T, p, [i.reshape(-1, 2) for i in img])
+    per_image = reprojection_rms(intr, T, p, [i.reshape(-1, 2) for i in img], ids=ids)
     s = np.asarray(std_in, dtype=float).ravel()
     std = dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"), s[:9].tolist(), strict=True))
     return IntrinsicCalibration(intr, float(rms), per_image, T, std, int(flags))

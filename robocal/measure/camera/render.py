@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 
 from ...geometry import check_shape
 from ...typing import ArrayLike, FloatArray
-from .board import Board
 from .model import CameraIntrinsics
+from .targets import Board
 
 BACKGROUND = 0.30  # reflectance of what is behind the board (a grey table)
 

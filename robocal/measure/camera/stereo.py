@@ -24,7 +24,7 @@ import numpy as np
 
 from ...geometry import check_shape, kabsch, transform_points
 from ...typing import ArrayLike, FloatArray
-from .model import CameraIntrinsics, transform_from_rvec
+from .model import CameraIntrinsics, transform_from_rvec, view_points
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,25 +85,38 @@ class StereoCalibration:
 
 
 def calibrate_stereo(p_board: ArrayLike, points_left: Sequence[ArrayLike], points_right: Sequence[ArrayLike],
-                     left: CameraIntrinsics, right: CameraIntrinsics) -> StereoCalibration:
+                     left: CameraIntrinsics, right: CameraIntrinsics, *,
+                     ids_left: Sequence[ArrayLike | None] | None = None,
+                     ids_right: Sequence[ArrayLike | None] | None = None) -> StereoCalibration:
     """T_right_left from N ≥ 3 views of the board seen by both cameras (intrinsics held fixed).
 
     Args:
         p_board: (M, 3) board points, mm.
         points_left, points_right: N arrays (M, 2) px each, view by view.
         left, right: each camera's own calibration (`calibrate_intrinsics`).
+        ids_left, ids_right: partial views (ChArUco, `Detection.ids`): per view the rows of
+            p_board each image holds (None: all); a view uses the points both images hold.
+
+    Raises:
+        ValueError: fewer than 3 views, mismatched arrays, a view with fewer than 4 common points.
     """
     p = check_shape("p_board", p_board, (3,)).reshape(-1, 3)
-    if len(points_left) != len(points_right) or len(points_left) < 3:
+    n = len(points_left)
+    if n != len(points_right) or n < 3:
         raise ValueError(f"expected N >= 3 matched views, got {len(points_left)} left and {len(points_right)} right")
-    img_l, img_r = [], []
-    for k, (a, b) in enumerate(zip(points_left, points_right, strict=True)):
-        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        if a.shape != (len(p), 2) or b.shape != (len(p), 2):
-            raise ValueError(f"view {k}: expected ({len(p)}, 2) points in each image, got {a.shape} and {b.shape}")
-        img_l.append(a.reshape(-1, 1, 2).astype(np.float32))
-        img_r.append(b.reshape(-1, 1, 2).astype(np.float32))
-    obj = [p.astype(np.float32).reshape(-1, 1, 3)] * len(img_l)
+    obj, img_l, img_r = [], [], []
+    for k in range(n):
+        ol, a = view_points(p, points_left[k], None if ids_left is None else ids_left[k], k)
+        orr, b = view_points(p, points_right[k], None if ids_right is None else ids_right[k], k)
+        il = np.arange(len(p)) if ids_left is None or ids_left[k] is None else np.asarray(ids_left[k]).ravel()
+        ir = np.arange(len(p)) if ids_right is None or ids_right[k] is None else np.asarray(ids_right[k]).ravel()
+        common, ka, kb = np.intersect1d(il, ir, assume_unique=True, return_indices=True)
+        if len(common) < 4:
+            raise ValueError(f"view {k}: expected at least 4 board points seen by both cameras, got {len(common)}")
+        obj.append(ol[ka].astype(np.float32).reshape(-1, 1, 3))
+        img_l.append(a[ka].reshape(-1, 1, 2).astype(np.float32))
+        img_r.append(b[kb].reshape(-1, 1, 2).astype(np.float32))
+        assert np.array_equal(ol[ka], orr[kb]), "common ids pick the same board points"
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     out = cv2.stereoCalibrateExtended(obj, img_l, img_r, left.matrix, left.dist_coeffs, right.matrix,
                                       right.dist_coeffs, left.image_size, np.eye(3), np.zeros((3, 1)),
