@@ -10,13 +10,17 @@
                      [--format NAME | --columns MAP --units LENGTH,ANGLE] [--tool X,Y,Z] [--json]
                      [--save-robot FILE.json] [--export EXPORT -o FILE [--urdf SRC.urdf]]
     robocal convert ROBOT --to urdf|dh|mdh|mcpc|robot-file|EXPORT [-o FILE] [--tcp-link LINK]
+    robocal camera calibrate DIR --board SPEC [--model k1k2|k1k2p1p2|k1k2k3] [--json]
+    robocal camera stereo LEFT_DIR RIGHT_DIR --board SPEC [--model …] [--json]
 
 ROBOT is a built-in name, a robot file (JSON) or a URDF file (`.urdf`; `--tcp-link` names the
 link its chain ends at). EXPORT is a controller profile's file (`robocal.controllers`):
 `PROFILE-FORMAT` (`ur-yaml`, `seed002-csv`, `dh-table-csv`, `dh-table-json`) or the profile's
 name for its default format (`dh-table`); `identify --export urdf` writes a calibrated URDF —
 the source's own file with its joint origins rewritten when ROBOT is a `.urdf` or `--urdf SRC`
-names it, else a fresh kinematic URDF. `convert` writes to stdout without `-o`.
+names it, else a fresh kinematic URDF. `convert` writes to stdout without `-o`. The camera
+commands (`robocal.measure.camera.commands`; SPEC e.g. `chessboard:9x6:25`, `charuco:…`) need
+the `camera` extra (OpenCV).
 
 Installed packages may add subcommands through the entry-point group `robocal.commands`:
 each entry point is a function `register(subparsers)` that adds its subparser and sets
