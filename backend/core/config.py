@@ -15,6 +15,8 @@ from typing import Annotated
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from robocal.measure.camera import DETECT_BUDGET_S  # a plain number: no OpenCV import
+
 
 class Settings(BaseSettings):
     """Workbench settings (environment: ROBOCAL_DATA_DIR, ROBOCAL_DATABASE_URL, …)."""
@@ -44,6 +46,9 @@ class Settings(BaseSettings):
                     "address; ['*'] turns the check off (behind a proxy that checks it)")
     job_timeout_seconds: float = Field(default=3600.0, gt=0,
                                        description="a job running longer than this is stopped and failed")
+    camera_detect_budget_s: float = Field(default=DETECT_BUDGET_S, gt=0, le=600,
+                                          description="time budget of the board search in one image of a camera "
+                                                      "import, s (robocal's Chessboard.detect)")
 
     @field_validator("api_token", mode="before")
     @classmethod

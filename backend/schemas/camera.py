@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from robocal.measure.camera import DISTORTION_MODELS, CameraIntrinsics, Chessboard, CircleGrid
+from robocal.measure.camera import DISTORTION_MODELS, CameraIntrinsics, Charuco, Chessboard, CircleGrid
+from robocal.measure.camera.charuco import DEFAULT_DICTIONARY, aruco_dictionary
 
 from .campaigns import CampaignRead
 from .jobs import JobRead
@@ -81,7 +82,41 @@ class CircleGridIn(BaseModel):
         return CircleGrid(self.cols, self.rows, self.spacing_mm, self.diameter_mm, self.margin_mm)
 
 
-BoardIn = Annotated[ChessboardIn | CircleGridIn, Field(discriminator="type")]
+class CharucoIn(BaseModel):
+    """A ChArUco board of `cols` x `rows` squares (not corners: (cols-1)(rows-1) inner corners,
+    each identified by itself, so partial views measure poses)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    type: Literal["charuco"]
+    cols: int = Field(ge=3, le=100, description="squares per row")
+    rows: int = Field(ge=3, le=100, description="squares per column")
+    square_mm: float = Field(gt=0, le=10_000, description="side of one square")
+    marker_mm: float = Field(gt=0, le=10_000, description="side of one ArUco marker (black border included), "
+                                                          "< square_mm")
+    dictionary: str = Field(default=DEFAULT_DICTIONARY, min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_]+$",
+                            description="OpenCV's predefined ArUco dictionary, e.g. DICT_5X5_100, DICT_6X6_250, "
+                                        "DICT_APRILTAG_36h11")
+    margin_mm: float | None = Field(default=None, gt=0, le=10_000, description="white border, default one square")
+
+    @field_validator("marker_mm")
+    @classmethod
+    def _marker_fits(cls, value: float, info: ValidationInfo) -> float:
+        square = info.data.get("square_mm")
+        if square is not None and value >= square:
+            raise ValueError(f"expected marker_mm < square_mm {square:g}")
+        return value
+
+    @field_validator("dictionary")
+    @classmethod
+    def _known_dictionary(cls, value: str) -> str:
+        return aruco_dictionary(value)[0]      # OpenCV's name; ValueError listing the names
+
+    def to_robocal(self) -> Charuco:
+        return Charuco(self.cols, self.rows, self.square_mm, self.marker_mm, self.dictionary, self.margin_mm)
+
+
+BoardIn = Annotated[ChessboardIn | CircleGridIn | CharucoIn, Field(discriminator="type")]
 
 
 class ImageUploadOptions(BaseModel):
@@ -105,6 +140,9 @@ class ImageRead(BaseModel):
                                     "missing file | unlisted")
     reason: str = Field(description="why it was skipped ('' when ok)")
     reprojection_rms_px: float | None = Field(description="RMS reprojection error of its fit, px (ok images)")
+    n_points: int | None = Field(default=None, description="board points found (ok images; fewer than the board "
+                                                           "has in a partial ChArUco view); null in reports "
+                                                           "stored before it was recorded")
 
 
 class CalibrationRead(BaseModel):
@@ -116,6 +154,7 @@ class CalibrationRead(BaseModel):
     n_used: int
     std: dict[str, float | None] = Field(description="standard deviations of fx, fy, cx, cy (px), k1 … k3")
     images: list[ImageRead]
+    board_points: int | None = Field(default=None, description="target points on the whole board")
 
 
 class CameraRead(BaseModel):

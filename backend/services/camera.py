@@ -142,7 +142,8 @@ def _json_part(upload: ImageUpload, name: str) -> str | None:
 def _board(text: str | None) -> tuple[Board, dict[str, Any]]:
     if text is None:
         raise BadInput('board: missing; expected JSON like {"type": "chessboard", "cols": 9, "rows": 6, '
-                       '"square_mm": 40} or {"type": "circle_grid", "cols", "rows", "spacing_mm", "diameter_mm"}')
+                       '"square_mm": 40}, {"type": "circle_grid", "cols", "rows", "spacing_mm", "diameter_mm"} or '
+                       '{"type": "charuco", "cols", "rows" (squares), "square_mm", "marker_mm", "dictionary"}')
     try:
         spec = _BOARD.validate_json(text)
         return spec.to_robocal(), spec.model_dump()
@@ -246,6 +247,7 @@ def _prepare(upload: ImageUpload, *, n_joints: int, settings: Settings) -> dict[
     return {"board": board_spec, "intrinsics": intrinsics, "calibrate": calibrate,
             "distortion_model": options.distortion_model, "joint_unit": options.joint_unit,
             "max_rms_px": options.max_rms_px, "n_listed": len(names),
+            "detect_budget_s": settings.camera_detect_budget_s,
             "units": {"length": "mm", "rotation": "matrix", "joint": joint_unit},
             "sources": dict(upload.files), "skipped": {k: [list(s) for s in v] for k, v in skipped.items()}}
 

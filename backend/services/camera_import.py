@@ -3,7 +3,10 @@ in the board frame in every image (robocal's `import_campaign`), and store the o
 the campaign's 6D measurements.
 
 In a solver process: calibrate the intrinsics first when calibration views were uploaded
-(per-view status and reprojection error), import the campaign with progress per image,
+(robocal's `detect_folder` + `calibrate_detections`, the loop of `calibrate_folder`: per-view
+status, points and reprojection error; ChArUco partial views with their corner ids), import
+the campaign with progress per image (each image's board search within the payload's
+`detect_budget_s`, from `Settings.camera_detect_budget_s` at upload),
 then replace the campaign's camera rows (the ok images of its previous import) by the new
 ones, and store the per-image report in `campaign.meta["images"]` and the camera in
 `campaign.meta["camera"]`, in one transaction guarded by this attempt still owning the job,
@@ -16,7 +19,6 @@ from __future__ import annotations
 
 import math
 import shutil
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +26,8 @@ import numpy as np
 from pydantic import TypeAdapter
 from sqlalchemy import delete, func, insert, select, update
 
-from robocal.measure.camera import (
-    Board,
-    CameraIntrinsics,
-    Detection,
-    DetectionStatus,
-    calibrate_intrinsics,
-    import_campaign,
-    read_image,
-)
-from robocal.measure.camera.campaign import IMAGE_SUFFIXES
+from robocal.measure.camera import DETECT_BUDGET_S, Board, CameraIntrinsics, DetectionStatus, import_campaign
+from robocal.measure.camera.calibration import calibrate_detections, detect_folder
 from robocal.measure.checks import check_campaign
 from robocal.measure.sets import MeasurementSet
 
@@ -49,79 +43,47 @@ from .robots import load_robot_model
 _BOARD: TypeAdapter[BoardIn] = TypeAdapter(BoardIn)
 
 
-class _ProgressBoard:
-    """The board, reporting progress each time `import_campaign` looks for it in an image
-    (readable images of the right size; the others are reported by robocal without a look)."""
-
-    def __init__(self, board: Board, report: Callable[[int, int], None], n: int) -> None:
-        self._board, self._report, self._n, self._k = board, report, max(n, 1), 0
-
-    def detect(self, image: np.ndarray) -> Detection:
-        self._report(self._k, self._n)
-        self._k += 1
-        return self._board.detect(image)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._board, name)
-
-    def __repr__(self) -> str:
-        return repr(self._board)
-
-
-def _row(name: str, status: DetectionStatus | str, reason: str = "", rms: float | None = None) -> dict[str, Any]:
+def _row(name: str, status: DetectionStatus | str, reason: str = "", rms: float | None = None,
+         n_points: int | None = None) -> dict[str, Any]:
     value = status.value if isinstance(status, DetectionStatus) else status
     return {"file": name, "status": value, "reason": reason,
-            "reprojection_rms_px": None if rms is None or not math.isfinite(rms) else float(rms)}
+            "reprojection_rms_px": None if rms is None or not math.isfinite(rms) else float(rms),
+            "n_points": n_points}
 
 
 def _finite(values: dict[str, float]) -> dict[str, float | None]:
     return {k: (float(v) if math.isfinite(v) else None) for k, v in values.items()}
 
 
-def _calibrate(folder: Path, board: Board, model: str, ctx: JobContext, span: float
+def _calibrate(folder: Path, board: Board, model: str, budget_s: float, ctx: JobContext, span: float
                ) -> tuple[CameraIntrinsics, dict[str, Any]]:
-    """Zhang calibration from every image file under `folder`; per-view status and RMS."""
-    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    rows: list[dict[str, Any]] = []
-    points: list[np.ndarray] = []
-    used: list[int] = []
-    size: tuple[int, int] | None = None
-    for k, path in enumerate(files):
-        name = path.relative_to(folder).as_posix()
-        ctx.progress(span * k / len(files), f"calibration view {k + 1} of {len(files)}: {name}")
-        try:
-            image = read_image(path)
-        except ValueError as exc:
-            rows.append(_row(name, DetectionStatus.UNREADABLE, str(exc)))
-            continue
-        shape = (image.shape[1], image.shape[0])
-        if size is not None and shape != size:
-            rows.append(_row(name, DetectionStatus.UNREADABLE, f"image {name!r} is {shape[0]} x {shape[1]} px, "
-                                                               f"the first calibration view {size[0]} x {size[1]}"))
-            continue
-        size = shape
-        det = board.detect(image)
-        if not det.found:
-            rows.append(_row(name, det.status, det.reason))
-            continue
-        assert det.image_points is not None, "a found board has its points"
-        used.append(len(rows))
-        rows.append(_row(name, DetectionStatus.OK))
-        points.append(det.image_points)
-    if len(points) < MIN_CALIBRATION_VIEWS:
-        why = "; ".join(f"{r['file']}: {r['reason']}" for r in rows if r["status"] != "ok")[:400]
-        raise BadInput(f"calibration_images: the board was found in {len(points)} of {len(files)} views, "
-                       f"at least {MIN_CALIBRATION_VIEWS} are needed ({why})")
-    assert size is not None, "views with the board were read, so their size is known"
-    ctx.progress(span, f"calibrating the camera from {len(points)} views")
+    """Zhang calibration (robocal's `calibrate_folder` loop) from every image file under
+    `folder`: per-view status, points and RMS; progress per view (a cancel raises there)."""
+
+    def report(k: int, n: int, name: str) -> None:
+        ctx.progress(span * k / n, f"calibration view {k + 1} of {n}: {name}")
+
     try:
-        cal = calibrate_intrinsics(board.object_points(), points, size, model=model)
+        size, detections = detect_folder(folder, board, budget_s=budget_s, progress=report, recursive=True,
+                                         skip_unreadable=True)
+    except ValueError as exc:     # no readable view: the message names the scratch folder, not shown
+        raise BadInput(f"calibration_images: {str(exc).replace(repr(str(folder)), 'the zip')}") from None
+    ok = [d for d in detections.values() if d.found]
+    if len(ok) < MIN_CALIBRATION_VIEWS:
+        why = "; ".join(f"{name}: {d.reason}" for name, d in detections.items() if not d.found)[:400]
+        raise BadInput(f"calibration_images: the board was found in {len(ok)} of {len(detections)} views, "
+                       f"at least {MIN_CALIBRATION_VIEWS} are needed ({why})")
+    ctx.progress(span, f"calibrating the camera from {len(ok)} views")
+    try:
+        result = calibrate_detections(detections, board, size, model=model, label="calibration_images")
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise BadInput(f"calibration_images: calibration failed: {exc}") from None
-    for i, rms in zip(used, cal.per_image_rms_px, strict=True):
-        rows[i]["reprojection_rms_px"] = float(rms)
-    return cal.intrinsics, {"model": model, "rms_px": float(cal.rms_px), "n_images": len(files),
-                            "n_used": len(points), "std": _finite(cal.std), "images": rows}
+    cal = result.calibration
+    rows = [_row(s.name, s.status, s.reason, s.rms_px, s.n_points if s.status is DetectionStatus.OK else None)
+            for s in result.images]
+    return cal.intrinsics, {"model": model, "rms_px": float(cal.rms_px), "n_images": len(rows),
+                            "n_used": len(cal.per_image_rms_px), "std": _finite(cal.std), "images": rows,
+                            "board_points": len(board.object_points())}
 
 
 def _no_usable_image(counts: dict[str, int], items: list[dict[str, Any]]) -> BadInput:
@@ -146,21 +108,23 @@ def execute_import(ctx: JobContext) -> None:
             _check_current(campaign, ctx.job_id)  # fail fast; checked again where it is stored
             robot = load_robot_model(session, campaign.robot_id)
         board = _board_from_spec(p["board"])
+        budget_s = float(p.get("detect_budget_s", DETECT_BUDGET_S))   # jobs queued before the setting: the default
         cal_span = 0.3 if p["calibrate"] else 0.0
         if p["calibrate"]:
-            intrinsics, calibration = _calibrate(scratch / CALIBRATION_DIR, board, p["distortion_model"], ctx, cal_span)
+            intrinsics, calibration = _calibrate(scratch / CALIBRATION_DIR, board, p["distortion_model"], budget_s,
+                                                 ctx, cal_span)
         else:
             intrinsics, calibration = CameraIntrinsics(**_intrinsics_args(p["intrinsics"])), None
         span = 0.95 - cal_span
 
-        def report(k: int, n: int) -> None:
-            ctx.progress(cal_span + span * k / n, f"looking for the board in image {k + 1} of {n}")
+        def report(k: int, n: int, name: str) -> None:
+            ctx.progress(cal_span + span * k / max(n, 1), f"looking for the board in image {k + 1} of {n}: {name}")
 
-        progress = _ProgressBoard(board, report, int(p["n_listed"]))
-        result = import_campaign(scratch / IMAGES_DIR, progress, intrinsics,  # type: ignore[arg-type]  # a proxy board: robocal's Board is a union of its classes
-                                 joints=scratch / FILE_PARTS["joints"], joint_unit=p["joint_unit"],
-                                 n_joints=robot.n_joints, max_rms_px=float(p["max_rms_px"]))
-        items = [_row(r["image"], r["status"], r["reason"], r["rms_px"]) for r in result.report()]
+        result = import_campaign(scratch / IMAGES_DIR, board, intrinsics, joints=scratch / FILE_PARTS["joints"],
+                                 joint_unit=p["joint_unit"], n_joints=robot.n_joints,
+                                 max_rms_px=float(p["max_rms_px"]), budget_s=budget_s, progress=report)
+        items = [_row(r["image"], r["status"], r["reason"], r["rms_px"], r["points"] if r["status"] == "ok" else None)
+                 for r in result.report()]
         items += [_row(n, "unlisted", "in the archive but not listed in the joint table") for n in result.unlisted]
         counts = result.counts()
         if not result.ok:

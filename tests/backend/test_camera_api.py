@@ -21,10 +21,10 @@ from numpy.testing import assert_allclose, assert_array_equal
 from robocal.experiments import camera as experiment
 from robocal.geometry import invert_transform, make_transform
 from robocal.kinematics import forward_kinematics
-from robocal.measure.camera import CameraIntrinsics, Renderer, import_campaign, write_campaign
+from robocal.measure.camera import DETECT_BUDGET_S, CameraIntrinsics, Charuco, Renderer, import_campaign, write_campaign
 from robocal_workbench.backend.errors import Conflict
 from robocal_workbench.backend.main import create_app
-from robocal_workbench.backend.models import JobStatus
+from robocal_workbench.backend.models import JobRow, JobStatus
 from robocal_workbench.backend.services.camera_import import execute_import
 from robocal_workbench.backend.services.campaigns import load_measurements
 from robocal_workbench.backend.worker import queue
@@ -338,3 +338,116 @@ def test_oversize_upload_is_413(tmp_path, files):
         r = post_images(c, cid, files)      # 1.4 MB: the declared size alone is over the limit
         assert r.status_code == 413, r.text
         assert state(c) == before
+
+
+# --- ChArUco boards: partial views -----------------------------------------------------------
+CHARUCO = Charuco(12, 9, 40.0, 30.0)   # 88 inner corners; corner 0 where BOARD's is, so the true robot sees it
+CHARUCO_SPEC = {"type": "charuco", "cols": 12, "rows": 9, "square_mm": 40.0, "marker_mm": 30.0}
+N_CHARUCO = 8
+
+
+@dataclass(frozen=True)
+class CharucoFiles:
+    zip_path: Path
+    joints_path: Path
+    names: list[str]
+    calibration_zip: bytes
+    n_points: dict[str, int]     # corners robocal finds in each campaign image
+
+
+@pytest.fixture(scope="module")
+def charuco_files(tmp_path_factory) -> CharucoFiles:
+    """8 campaign images and 6 calibration views of a 12 x 9-square ChArUco board larger than
+    the 640 x 480 camera's view: most views see it in part (cut by the image border)."""
+    root = tmp_path_factory.mktemp("charuco")
+    rng = np.random.default_rng(7)
+    truth = experiment.true_robot(rng)
+    renderer = Renderer(CAMERA, CHARUCO, supersample=4, blur_px=1.0)
+    q_all, _ = experiment.reach(experiment.view_poses(rng, 30))
+    q, images, n_points = [], [], {}
+    for qk, T in zip(q_all, forward_kinematics(truth, q_all), strict=True):
+        image = renderer.render(invert_transform(T), noise=1.0, rng=rng)
+        det = CHARUCO.detect(image)
+        if det.found:
+            n_points[f"pose_{len(q):03d}.png"] = det.n_points
+            q.append(qk)
+            images.append(image)
+        if len(q) == N_CHARUCO:
+            break
+    assert len(q) == N_CHARUCO
+    assert sum(n < CHARUCO.n_points for n in n_points.values()) >= N_CHARUCO // 2   # partial views among them
+    folder = root / "campaign"
+    joints = write_campaign(folder, list(n_points), images, np.stack(q))
+    zip_path = root / "images.zip"
+    zip_path.write_bytes(_zip([folder / n for n in n_points], folder))
+    cal = root / "calibration"
+    T_board_base = invert_transform(experiment._board_in_base())
+    views = [renderer.render(invert_transform(T_board_base @ T), noise=1.0, rng=rng)
+             for T in experiment.view_poses(rng, 6, aim_offset_mm=60.0, cone_deg=40.0)]
+    cal_names = [f"view_{k}.png" for k in range(len(views))]
+    write_campaign(cal, cal_names, views, np.zeros((len(views), 6)))
+    return CharucoFiles(zip_path, joints, list(n_points), _zip([cal / n for n in cal_names], cal), n_points)
+
+
+def test_charuco_partial_views_calibrate_and_measure_poses(client, charuco_files):
+    """Calibration views and campaign images of a ChArUco board seen in part: the job
+    calibrates from the corner subsets (σ of the intrinsics reported), measures a pose in
+    every image (fewer points than the board has) and stores them: robocal's own import."""
+    c, f = client, charuco_files
+    _, cid = new_campaign(c)
+    parts = {"images": ("campaign.zip", f.zip_path.read_bytes(), "application/zip"),
+             "joints": ("joints.csv", f.joints_path.read_bytes(), "text/csv"),
+             "calibration_images": ("views.zip", f.calibration_zip, "application/zip")}
+    r = post_images(c, cid, parts=parts, fields={"intrinsics": None, "board": json.dumps(CHARUCO_SPEC)})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["job"]["id"]
+    with c.app.state.session_factory() as s:
+        payload = s.get(JobRow, job_id).payload
+    assert payload["board"] == {**CHARUCO_SPEC, "dictionary": "DICT_5X5_100", "margin_mm": None}
+    assert payload["detect_budget_s"] == c.app.state.settings.camera_detect_budget_s == DETECT_BUDGET_S
+    reports = run_here(c, job_id)
+    messages = [m for _, m in reports]
+    assert sum("calibration view" in m for m in messages) == 6
+    assert sum("looking for the board in image" in m for m in messages) == N_CHARUCO
+
+    report = c.get(f"/api/campaigns/{cid}/images").json()
+    cal = report["camera"]["calibration"]
+    assert (cal["n_images"], cal["n_used"], cal["board_points"]) == (6, 6, CHARUCO.n_points)
+    assert all(0 < v["n_points"] <= CHARUCO.n_points and 0 < v["reprojection_rms_px"] < 0.5 for v in cal["images"])
+    assert any(v["n_points"] < CHARUCO.n_points for v in cal["images"])
+    assert set(cal["std"]) >= {"fx", "fy", "cx", "cy", "k1", "k2"}
+    assert all(0 < cal["std"][k] < 5 for k in ("fx", "fy", "cx", "cy"))   # px: a few views, sub-pixel corners
+    camera = report["camera"]
+    assert abs(camera["fx"] / CAMERA.fx - 1) < 0.02 and abs(camera["k1"] - CAMERA.k1) < 0.05
+
+    rows = {row["file"]: row for row in report["items"]}
+    assert list(rows) == f.names and report["counts"]["ok"] == N_CHARUCO
+    assert {n: rows[n]["n_points"] for n in f.names} == f.n_points
+    assert all(rows[n]["status"] == "ok" and 0 < rows[n]["reprojection_rms_px"] < 0.5 for n in f.names)
+    assert c.get(f"/api/campaigns/{cid}").json()["n_poses"] == N_CHARUCO
+    est = CameraIntrinsics(camera["fx"], camera["fy"], camera["cx"], camera["cy"], camera["width"],
+                           camera["height"], tuple(camera[k] for k in ("k1", "k2", "p1", "p2", "k3")))
+    ref = import_campaign(f.zip_path, CHARUCO, est, joints=f.joints_path, n_joints=6).measurements()
+    assert_same_poses(stored(c, cid), ref)
+
+
+@pytest.mark.parametrize(("change", "words"), [
+    ({"marker_mm": 40.0}, ("board", "marker_mm", "square_mm")),
+    ({"marker_mm": 45.0}, ("board", "marker_mm", "square_mm")),
+    ({"dictionary": "DICT_9X9_1"}, ("board", "dictionary", "DICT_9X9_1", "DICT_5X5_100")),
+    ({"dictionary": "5x5 100; drop"}, ("board", "dictionary", "pattern")),
+    ({"cols": 2}, ("board", "cols", "greater than or equal to 3")),
+    ({"rows": 101}, ("board", "rows", "less than or equal to 100")),
+    ({"square_mm": 0}, ("board", "square_mm", "greater than 0")),
+    ({"cols": 20, "rows": 20}, ("board", "200 markers", "DICT_5X5_100 has 100")),
+    ({"size": "12x9"}, ("board", "size", "Extra inputs")),
+])
+def test_bad_charuco_boards_are_refused_by_field(client, files, change, words):
+    _, cid = new_campaign(client)
+    before = state(client)
+    r = post_images(client, cid, files, fields={"board": json.dumps({**CHARUCO_SPEC, **change})})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    for w in words:
+        assert w in detail, (w, detail)
+    assert state(client) == before

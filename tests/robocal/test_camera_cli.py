@@ -20,10 +20,12 @@ from robocal.measure.camera import (
     Charuco,
     Chessboard,
     CircleGrid,
+    DetectionStatus,
     Renderer,
     calibrate_folder,
     look_at,
 )
+from robocal.measure.camera.calibration import detect_folder
 
 from .camera_samples import SQUARE_MM, stereo_folders
 
@@ -235,3 +237,44 @@ def test_without_opencv_help_works_and_commands_say_what_is_missing(tmp_path):
     assert run_.returncode == 2
     assert run_.stderr == "robocal: error: robocal camera needs OpenCV: pip install 'robocal[camera]'\n"
     assert _without_opencv("camera", "stereo", str(tmp_path), str(tmp_path), "--board", "x").returncode == 2
+
+
+def test_calibrate_folder_hooks_progress_subfolders_and_unreadable_views(tmp_path):
+    """The hooks a service needs: progress(k, n, name) before every image (an exception it
+    raises stops the loop), images in subfolders (`recursive`, names relative to the folder),
+    unreadable / other-size files reported as UNREADABLE (`skip_unreadable`) instead of raising,
+    and the detection budget passed to every image's `detect`."""
+    board = Chessboard(9, 6, 25.0)
+    folder = _write(tmp_path / "cal" / "sub", board, _views(board, 4, seed=3))
+    (folder.parent / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really a PNG")
+    cv2.imwrite(str(folder.parent / "zz_small.png"), np.zeros((48, 64), np.uint8))
+    with pytest.raises(ValueError, match=r"cannot decode image file 'broken\.png'"):
+        calibrate_folder(folder.parent, board, recursive=True)
+    seen: list[tuple[int, int, str]] = []
+    result = calibrate_folder(folder.parent, board, recursive=True, skip_unreadable=True,
+                              progress=lambda k, n, name: seen.append((k, n, name)))
+    names = ["broken.png", "sub/view1.png", "sub/view2.png", "sub/view3.png", "sub/view4.png", "zz_small.png"]
+    assert seen == [(k, 6, name) for k, name in enumerate(names)]
+    status = {s.name: s for s in result.images}
+    assert list(status) == names
+    assert status["broken.png"].status is DetectionStatus.UNREADABLE and "decode" in status["broken.png"].reason
+    assert status["zz_small.png"].status is DetectionStatus.UNREADABLE
+    assert status["zz_small.png"].reason == ("image 'zz_small.png' is 64 x 48 px, the folder's first image "
+                                             "640 x 480: one camera per folder")
+    assert all(status[n].status is DetectionStatus.OK and status[n].n_points == 54 for n in names[1:5])
+    assert sum(s.status is DetectionStatus.OK for s in result.images) == 4
+
+    def stop(k: int, n: int, name: str) -> None:
+        if k == 2:
+            raise KeyboardInterrupt("cancelled")
+    with pytest.raises(KeyboardInterrupt, match="cancelled"):
+        calibrate_folder(folder.parent, board, recursive=True, skip_unreadable=True, progress=stop)
+
+    budgets: list[float] = []
+
+    class Spy:
+        def detect(self, image, *, budget_s):
+            budgets.append(budget_s)
+            return board.detect(image, budget_s=budget_s)
+    size, dets = detect_folder(folder, Spy(), budget_s=0.25)
+    assert size == (640, 480) and budgets == [0.25] * 4 and all(d.found for d in dets.values())

@@ -47,8 +47,10 @@ _UPLOAD_BODY = {"requestBody": {"required": True, "content": {
         "calibration_images": {"type": "string", "format": "binary",
                                "description": "zip of >= 3 tilted views of the board, to calibrate the camera"},
         "board": {"type": "string", "description": f'{_JSON_HELP}: {{"type": "chessboard", "cols": 9, "rows": 6, '
-                                                   f'"square_mm": 40}} or {{"type": "circle_grid", "cols", "rows", '
-                                                   f'"spacing_mm", "diameter_mm"}}'},
+                                                   f'"square_mm": 40}}, {{"type": "circle_grid", "cols", "rows", '
+                                                   f'"spacing_mm", "diameter_mm"}} or {{"type": "charuco", "cols", '
+                                                   f'"rows" (squares), "square_mm", "marker_mm", "dictionary" '
+                                                   f'(default DICT_5X5_100)}}'},
         "max_rms_px": {"type": "number", "default": 1.0, "description": "PnP fits worse than this are refused"},
         "distortion_model": {"type": "string", "enum": ["k1", "k1k2", "k1k2k3", "k1k2p1p2"], "default": "k1k2"},
     }}}}}}

@@ -51,6 +51,10 @@ if TYPE_CHECKING:
     from .stereo import StereoCalibration, StereoRig, calibrate_stereo
     from .targets import Board, parse_board
 
+#: default time budget of one image's board search, s (`Chessboard.detect`'s optional last step
+#: runs only if predicted to fit); a plain number here, so that reading it needs no OpenCV
+DETECT_BUDGET_S = 2.0
+
 _HOME = {
     "board": ("Chessboard", "CircleGrid"),
     "calibration": ("FolderCalibration", "ImageStatus", "StereoFolderCalibration", "calibrate_folder",
@@ -70,8 +74,8 @@ _HOME = {
 _MODULE_OF = {name: module for module, names in _HOME.items() for name in names}
 
 __all__ = [
-    "DISTORTION_MODELS", "Board", "BoardPose", "CameraCampaign", "CameraIntrinsics", "Charuco", "Chessboard",
-    "CircleGrid", "Detection", "DetectionStatus", "FolderCalibration", "ImageRecord", "ImageStatus",
+    "DETECT_BUDGET_S", "DISTORTION_MODELS", "Board", "BoardPose", "CameraCampaign", "CameraIntrinsics", "Charuco",
+    "Chessboard", "CircleGrid", "Detection", "DetectionStatus", "FolderCalibration", "ImageRecord", "ImageStatus",
     "IntrinsicCalibration", "PoseError", "Renderer", "StereoCalibration", "StereoFolderCalibration", "StereoRig",
     "board_pose_errors", "calibrate_folder", "calibrate_intrinsics", "calibrate_pairs", "calibrate_stereo",
     "camera_measurements", "estimate_board_pose", "hand_eye", "import_campaign", "look_at", "measure_image",

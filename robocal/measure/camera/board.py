@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...typing import ArrayLike, FloatArray
-from .chessboard_search import DETECT_BUDGET_S, find_chessboard, orient_chessboard
+from . import DETECT_BUDGET_S
+from .chessboard_search import find_chessboard, orient_chessboard
 from .detection import Detection, DetectionStatus, as_gray, require_grid, require_positive
 
 __all__ = ["BLACK", "WHITE", "Chessboard", "CircleGrid", "Detection", "DetectionStatus", "GridBoard"]
@@ -179,8 +180,11 @@ class CircleGrid(GridBoard):
         paper = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         return np.where(paper, np.where(dot, BLACK, WHITE), np.nan).astype(np.float32)
 
-    def detect(self, image: ArrayLike) -> Detection:
-        """Dot centres by `cv2.findCirclesGrid` (asymmetric grid; the order is unambiguous)."""
+    def detect(self, image: ArrayLike, *, budget_s: float = DETECT_BUDGET_S) -> Detection:
+        """Dot centres by `cv2.findCirclesGrid` (asymmetric grid; the order is unambiguous).
+
+        `budget_s` is accepted for the boards' common signature: one pass, nothing to skip.
+        """
         gray = as_gray(image)
         params = cv2.SimpleBlobDetector.Params()
         params.minArea, params.maxArea = 10.0, float(gray.size) / 20.0

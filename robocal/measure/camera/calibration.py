@@ -16,19 +16,25 @@ one folder, are refused as input (ValueError).
 Every image gets a status: ok (with its point count and RMS reprojection error) or why not
 (`DetectionStatus`). Files that are not readable images, or whose size differs from the
 folder's first image, are errors (ValueError naming the file): a calibration silently
-missing images would look like a good one.
+missing images would look like a good one. A caller that reports every image's status (the
+workbench service) passes `skip_unreadable=True` to get them as UNREADABLE instead, and
+`progress=` (called before each image; an exception it raises, a cancel, stops the loop),
+`recursive=True` (images in subfolders too) and `budget_s=` (each detection's time budget);
+`calibrate_detections` is the calibration step alone, on `detect_folder`'s detections.
 """
 
 from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import DETECT_BUDGET_S
 from .campaign import IMAGE_SUFFIXES, read_image
 from .detection import Detection, DetectionStatus
 from .model import IntrinsicCalibration, calibrate_intrinsics
@@ -37,6 +43,8 @@ from .targets import Board
 
 MIN_VIEWS = 3     # calibrate_intrinsics / calibrate_stereo need this many views
 _DIGITS = re.compile(r"\d+")
+#: progress(k, n, name): image k (0-based) of n, about to be read
+Progress = Callable[[int, int, str], None]
 
 
 @dataclass(frozen=True)
@@ -80,8 +88,8 @@ def natural_key(name: str) -> tuple[Any, ...]:
     return tuple(int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name))
 
 
-def list_images(folder: str | os.PathLike[str]) -> list[Path]:
-    """The image files directly in `folder`, in natural order.
+def list_images(folder: str | os.PathLike[str], *, recursive: bool = False) -> list[Path]:
+    """The image files directly in `folder` (or anywhere below it: `recursive`), in natural order.
 
     Raises:
         ValueError: no such folder, or no image file in it.
@@ -89,30 +97,60 @@ def list_images(folder: str | os.PathLike[str]) -> list[Path]:
     d = Path(folder)
     if not d.is_dir():
         raise ValueError(f"image folder {str(d)!r} does not exist or is not a folder")
-    files = sorted((p for p in d.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
-                   key=lambda p: natural_key(p.name))
+    found = d.rglob("*") if recursive else d.iterdir()
+    files = sorted((p for p in found if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+                   key=lambda p: natural_key(p.relative_to(d).as_posix()))
     if not files:
         raise ValueError(f"no image files ({', '.join(IMAGE_SUFFIXES)}) in folder {str(d)!r}")
     return files
 
 
-def detect_folder(folder: str | os.PathLike[str], board: Board) -> tuple[tuple[int, int], dict[str, Detection]]:
+def detect_folder(folder: str | os.PathLike[str], board: Board, *, budget_s: float = DETECT_BUDGET_S,
+                  progress: Progress | None = None, recursive: bool = False, skip_unreadable: bool = False
+                  ) -> tuple[tuple[int, int], dict[str, Detection]]:
     """((width, height) px, {file name: Detection}) for every image in `folder`.
 
+    Args:
+        folder, recursive: as `list_images`; names are paths relative to `folder` ('a/b.png').
+        board: the target; budget_s: each image's detection time budget, s (`Chessboard.detect`).
+        progress: called as progress(k, n, name) before image k of n is read; an exception it
+            raises (a cancel) stops the loop and propagates.
+        skip_unreadable: an unreadable file, or one whose size differs from the first readable
+            image's, gets status UNREADABLE with the reason instead of raising (for callers
+            that report every image's status).
+
     Raises:
-        ValueError: as `list_images`, an unreadable image, or images of different sizes.
+        ValueError: as `list_images`, an unreadable image, or images of different sizes (with
+            `skip_unreadable`: only when no image is readable).
     """
     size: tuple[int, int] | None = None
     out: dict[str, Detection] = {}
-    for path in list_images(folder):
-        image = read_image(path)
+    paths = list_images(folder, recursive=recursive)
+    for k, path in enumerate(paths):
+        name = path.relative_to(folder).as_posix()
+        if progress is not None:
+            progress(k, len(paths), name)
+        try:
+            image = read_image(path)
+        except ValueError as exc:
+            if not skip_unreadable:
+                raise
+            out[name] = Detection(DetectionStatus.UNREADABLE, reason=str(exc))
+            continue
         shape = (image.shape[1], image.shape[0])
         if size is not None and shape != size:
-            raise ValueError(f"image {path.name!r} in {str(folder)!r} is {shape[0]} x {shape[1]} px, "
-                             f"the folder's first image {size[0]} x {size[1]}: one camera per folder")
+            where = "" if skip_unreadable else f" in {str(folder)!r}"
+            why = (f"image {name!r}{where} is {shape[0]} x {shape[1]} px, the folder's first image "
+                   f"{size[0]} x {size[1]}: one camera per folder")
+            if not skip_unreadable:
+                raise ValueError(why)
+            out[name] = Detection(DetectionStatus.UNREADABLE, reason=why)
+            continue
         size = shape
-        out[path.name] = board.detect(image)
-    assert size is not None, "list_images returns at least one file"
+        out[name] = board.detect(image, budget_s=budget_s)
+    if size is None:
+        why = "; ".join(f"{n}: {d.reason}" for n, d in list(out.items())[:3])
+        raise ValueError(f"no readable image in folder {str(folder)!r} ({why})")
     return size, out
 
 
@@ -123,24 +161,41 @@ def _too_few(what: str, found: int, total: int, statuses: list[tuple[str, str]])
                       f"needed ({why}{more})")
 
 
-def calibrate_folder(folder: str | os.PathLike[str], board: Board, *, model: str = "k1k2") -> FolderCalibration:
+def calibrate_folder(folder: str | os.PathLike[str], board: Board, *, model: str = "k1k2",
+                     budget_s: float = DETECT_BUDGET_S, progress: Progress | None = None, recursive: bool = False,
+                     skip_unreadable: bool = False) -> FolderCalibration:
     """Intrinsic calibration from the images in `folder` (see the module docstring).
+
+    Args:
+        budget_s, progress, recursive, skip_unreadable: as `detect_folder`.
 
     Raises:
         ValueError: bad folder or image files, an unknown model, fewer than 3 images with the board.
     """
-    size, detections = detect_folder(folder, board)
-    return _calibrate(str(folder), board, model, size, detections)
+    size, detections = detect_folder(folder, board, budget_s=budget_s, progress=progress, recursive=recursive,
+                                     skip_unreadable=skip_unreadable)
+    return calibrate_detections(detections, board, size, model=model, folder=str(folder))
 
 
-def _calibrate(folder: str, board: Board, model: str, size: tuple[int, int], detections: dict[str, Detection]
-               ) -> FolderCalibration:
+def calibrate_detections(detections: dict[str, Detection], board: Board, image_size: tuple[int, int], *,
+                         model: str = "k1k2", folder: str = "", label: str | None = None) -> FolderCalibration:
+    """Zhang calibration from the ok detections of `detect_folder` (partial views: their ids).
+
+    Args:
+        detections: {image name: Detection}; image_size: (width, height) px.
+        folder: where the images came from (the result's `folder`).
+        label: what the images are, for the messages (default: "folder '<folder>'").
+
+    Raises:
+        ValueError: an unknown model, fewer than 3 ok detections (the message says why each
+            image failed), or calibrate_intrinsics' refusals.
+    """
     used = [name for name, d in detections.items() if d.found]
     if len(used) < MIN_VIEWS:
-        raise _too_few(f"folder {folder!r}", len(used), len(detections),
+        raise _too_few(f"folder {folder!r}" if label is None else label, len(used), len(detections),
                        [(n, d.reason) for n, d in detections.items() if not d.found])
     p = board.object_points()
-    cal = calibrate_intrinsics(p, [_points(detections[n]) for n in used], size, model=model,
+    cal = calibrate_intrinsics(p, [_points(detections[n]) for n in used], image_size, model=model,
                                ids=[detections[n].ids for n in used])
     rms = dict(zip(used, cal.per_image_rms_px.tolist(), strict=True))
     images = tuple(ImageStatus(n, d.status, d.reason, d.n_points, rms.get(n)) for n, d in detections.items())
@@ -218,8 +273,8 @@ def calibrate_pairs(left: str | os.PathLike[str], right: str | os.PathLike[str],
     size_l, det_l = detect_folder(left, board)
     size_r, det_r = detect_folder(right, board)
     num_l, num_r = frame_numbers(list(det_l), "left"), frame_numbers(list(det_r), "right")
-    cal_l = _calibrate(str(left), board, model, size_l, det_l)
-    cal_r = _calibrate(str(right), board, model, size_r, det_r)
+    cal_l = calibrate_detections(det_l, board, size_l, model=model, folder=str(left))
+    cal_r = calibrate_detections(det_r, board, size_r, model=model, folder=str(right))
     used, refused = [], []
     for k in sorted(set(num_l) | set(num_r)):
         nl, nr = num_l.get(k, ""), num_r.get(k, "")

@@ -25,7 +25,7 @@ import os
 import re
 import tempfile
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -39,6 +39,7 @@ from ...io.csvtable import Source, read_csv_table
 from ...typing import ArrayLike, FloatArray
 from ...units import ANGLE_UNITS, LENGTH_UNITS, Quantity, angle_scale, scale_for
 from ..sets import MeasurementSet
+from . import DETECT_BUDGET_S
 from .detection import Detection, DetectionStatus
 from .model import CameraIntrinsics
 from .pose import BoardPose, PoseError, camera_measurements, estimate_board_pose
@@ -93,8 +94,10 @@ class CameraCampaign:
         return out
 
     def report(self) -> list[dict[str, Any]]:
-        """One row per listed image: name, status, reason, reprojection RMS (px, ok images)."""
+        """One row per listed image: name, status, reason, board points found, reprojection RMS
+        (px, ok images)."""
         return [{"image": r.name, "status": r.status.value, "reason": r.reason,
+                 "points": 0 if r.detection is None else r.detection.n_points,
                  "rms_px": None if r.pose is None else r.pose.rms_px} for r in self.records]
 
     def measurements(self) -> MeasurementSet:
@@ -191,15 +194,17 @@ def safe_extract(archive: str | os.PathLike[str], destination: str | os.PathLike
 
 
 def measure_image(name: str, q: FloatArray, image: NDArray[np.uint8] | None, board: Board,
-                  intrinsics: CameraIntrinsics, *, max_rms_px: float = 1.0, reason: str = "") -> ImageRecord:
-    """Detect the board and estimate its pose in one image (None: unreadable, with `reason`)."""
+                  intrinsics: CameraIntrinsics, *, max_rms_px: float = 1.0, reason: str = "",
+                  budget_s: float = DETECT_BUDGET_S) -> ImageRecord:
+    """Detect the board (within `budget_s` s) and estimate its pose in one image (None:
+    unreadable, with `reason`)."""
     if image is None:
         return ImageRecord(name, q, DetectionStatus.UNREADABLE, reason)
     if image.shape[:2] != (intrinsics.height, intrinsics.width):
         return ImageRecord(name, q, DetectionStatus.UNREADABLE,
                            f"image {name!r} is {image.shape[1]} x {image.shape[0]} px, the camera "
                            f"{intrinsics.width} x {intrinsics.height}")
-    det = board.detect(image)
+    det = board.detect(image, budget_s=budget_s)
     if not det.found:
         return ImageRecord(name, q, det.status, det.reason, det)
     p_board, uv = det.matched(board.object_points())   # all points, or a ChArUco view's subset
@@ -213,7 +218,8 @@ def measure_image(name: str, q: FloatArray, image: NDArray[np.uint8] | None, boa
 def import_campaign(source: str | os.PathLike[str], board: Board, intrinsics: CameraIntrinsics, *,
                     joints: str | os.PathLike[str] = "joints.csv", joint_unit: str | None = None,
                     n_joints: int | None = None, max_rms_px: float = 1.0,
-                    extract_to: str | os.PathLike[str] | None = None) -> CameraCampaign:
+                    extract_to: str | os.PathLike[str] | None = None, budget_s: float = DETECT_BUDGET_S,
+                    progress: Callable[[int, int, str], None] | None = None) -> CameraCampaign:
     """Import a flange-camera campaign from a folder or a .zip.
 
     Args:
@@ -224,12 +230,15 @@ def import_campaign(source: str | os.PathLike[str], board: Board, intrinsics: Ca
         n_joints: if given, the expected number of joint columns.
         max_rms_px: PnP fits worse than this are 'pnp failed'.
         extract_to: where a zip is unpacked (default: a temporary directory, removed after).
+        budget_s: each image's board detection time budget, s (`Chessboard.detect`).
+        progress: called as progress(k, n, name) before listed image k of n is looked at
+            (readable files only); an exception it raises (a cancel) stops the import.
 
     Raises:
         ValueError: unreadable joint table or archive, unsafe zip member names.
     """
     src = Path(source)
-    options = (board, intrinsics, joints, joint_unit, n_joints, max_rms_px, src)
+    options = (board, intrinsics, joints, joint_unit, n_joints, max_rms_px, src, budget_s, progress)
     if src.is_dir():
         return _import_folder(src, *options)
     if not (src.is_file() and zipfile.is_zipfile(src)):
@@ -242,7 +251,8 @@ def import_campaign(source: str | os.PathLike[str], board: Board, intrinsics: Ca
 
 
 def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joints: str | os.PathLike[str],
-                   joint_unit: str | None, n_joints: int | None, max_rms_px: float, origin: Path) -> CameraCampaign:
+                   joint_unit: str | None, n_joints: int | None, max_rms_px: float, origin: Path, budget_s: float,
+                   progress: Callable[[int, int, str], None] | None) -> CameraCampaign:
     table = Path(joints)
     if not table.is_absolute() and (folder / table).is_file():
         table = folder / table
@@ -250,7 +260,7 @@ def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joi
         raise ValueError(f"joint table {str(joints)!r} not found in {str(origin)!r} or as a path")
     names, q = read_joint_table(table, joint_unit=joint_unit, n_joints=n_joints)
     records = []
-    for name, qk in zip(names, q, strict=True):
+    for k, (name, qk) in enumerate(zip(names, q, strict=True)):
         path = (folder / name).resolve()
         if not path.is_relative_to(folder.resolve()):
             records.append(ImageRecord(name, qk, DetectionStatus.MISSING,
@@ -264,7 +274,10 @@ def _import_folder(folder: Path, board: Board, intrinsics: CameraIntrinsics, joi
             image, why = read_image(path), ""
         except ValueError as exc:
             image, why = None, str(exc)
-        records.append(measure_image(name, qk, image, board, intrinsics, max_rms_px=max_rms_px, reason=why))
+        if image is not None and progress is not None:
+            progress(k, len(names), name)
+        records.append(measure_image(name, qk, image, board, intrinsics, max_rms_px=max_rms_px, reason=why,
+                                     budget_s=budget_s))
     listed = {str(PurePosixPath(n)) for n in names}
     found = sorted(str(p.relative_to(folder).as_posix()) for p in folder.rglob("*")
                    if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...typing import ArrayLike, FloatArray
+from . import DETECT_BUDGET_S
 from .board import BLACK, WHITE
 from .detection import Detection, DetectionStatus, as_gray, require_grid, require_positive
 
@@ -152,8 +153,11 @@ class Charuco:
         out[~((x >= x0) & (x < x1) & (y >= y0) & (y < y1))] = np.nan
         return out
 
-    def detect(self, image: ArrayLike) -> Detection:
-        """The inner corners in view, with their ids (partial views give a subset)."""
+    def detect(self, image: ArrayLike, *, budget_s: float = DETECT_BUDGET_S) -> Detection:
+        """The inner corners in view, with their ids (partial views give a subset).
+
+        `budget_s` is accepted for the boards' common signature: one pass, nothing to skip.
+        """
         gray = as_gray(image)
         detector = cv2.aruco.CharucoDetector(self.opencv_board)
         corners, ids, _, marker_ids = detector.detectBoard(gray)

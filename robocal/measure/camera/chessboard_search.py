@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...typing import FloatArray
+from . import DETECT_BUDGET_S
 from .census import verdict
 from .detection import Detection, DetectionStatus, to_full
 
@@ -34,7 +35,6 @@ CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE   # 
 SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE        # finds 26 of OpenCV's 26 sample boards; flags=0 finds 22
 WORK_SIDE = 1024                               # px: step 1's image size limit
 COST_EXPONENT = 4.5                            # step 3's time ≈ step 1's × (1/scale)^4.5
-DETECT_BUDGET_S = 2.0                          # default time budget of one image, s
 _SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
 
 
