@@ -2,12 +2,12 @@
 command line through the entry-point group `robocal.commands` (the library never imports
 `backend`; it only calls the `register_*` functions below).
 
-    robocal serve  [--host H] [--port P] [--data-dir D] [--workers N]
+    robocal serve  [--host H] [--port P] [--viewer-port V] [--data-dir D] [--workers N]
     robocal worker [--processes N] [--data-dir D]
 
 Flags override the environment (`ROBOCAL_HOST`, `ROBOCAL_PORT`, `ROBOCAL_DATA_DIR`,
 `ROBOCAL_WORKERS`, …, see `backend.core.config.Settings`), which overrides the defaults
-(127.0.0.1:8000, SQLite in ./robocal-data, one solver process).
+(127.0.0.1:8000, the 3D viewer on 8080, SQLite in ./robocal-data, one solver process).
 
 `serve --workers 0` plus one or more `robocal worker` processes (other machines too, on a
 PostgreSQL `ROBOCAL_DATABASE_URL`) share the job queue in the database.
@@ -48,6 +48,9 @@ def register_serve(subparsers: argparse._SubParsersAction[argparse.ArgumentParse
                     "environment variables.")
     p.add_argument("--host", default=None, help="bind address (default 127.0.0.1; env ROBOCAL_HOST)")
     p.add_argument("--port", type=int, default=None, help="port (default 8000; env ROBOCAL_PORT)")
+    p.add_argument("--viewer-port", type=int, default=None, metavar="PORT",
+                   help="port of the 3D viewer (viser), on the same host; the next free one if taken, "
+                        "as GET /api/viewer reports (default 8080; env ROBOCAL_VIEWER_PORT)")
     p.add_argument("--data-dir", default=None, help="directory of the SQLite database (default ./robocal-data; "
                                                      "env ROBOCAL_DATA_DIR)")
     p.add_argument("--workers", type=int, default=None,
@@ -78,7 +81,8 @@ def settings_from_args(args: argparse.Namespace) -> Any:
             raise
         raise SystemExit(f"robocal: error: {_SERVICE_HINT} ({exc})") from None
     overrides: dict[str, Any] = {}
-    for flag, field in (("host", "host"), ("port", "port"), ("data_dir", "data_dir"), ("workers", "workers")):
+    for flag, field in (("host", "host"), ("port", "port"), ("viewer_port", "viewer_port"), ("data_dir", "data_dir"),
+                        ("workers", "workers")):
         value = getattr(args, flag, None)
         if value is not None:
             overrides[field] = Path(value) if field == "data_dir" else value

@@ -304,11 +304,33 @@ def _to_jsonable(obj: Any) -> Any:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="robocal", description="Robot kinematic calibration workbench")
     sub = parser.add_subparsers(dest="command", required=True)
-    exp = sub.add_parser("experiment", help="run a reproducible simulated experiment from the seeds")
-    exp.add_argument("name", choices=["seed002", "seed000", "iso9283", "camera"])
-    exp.add_argument("--trials", type=int, default=None)
-    exp.add_argument("--seed", type=int, default=0)
-    exp.add_argument("--json", action="store_true")
+    exp = sub.add_parser(
+        "experiment", help="run a reproducible simulated experiment from the seeds",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run one of the seeds' experiments on a virtual robot (the truth is known),\n"
+                    "seeded, and print its summary table (or --json).",
+        epilog="experiments:\n"
+               "  seed002  RS010N (MDH), position-only laser tracker, 50 identification / 25 validation\n"
+               "           poses: nominal, frames, full, D-10, T-10 and target correction against the\n"
+               "           floor of the tracker noise (default 20 trials)\n"
+               "  seed000  PUMA 560 (MCPC), full-pose measurements with uniform noise: validation error\n"
+               "           and observability O1 against the number of identification poses, 6..15, on\n"
+               "           10 verification poses (default 10 trials)\n"
+               "  iso9283  ISO 9283 position accuracy AP and repeatability RP, 5 points x 30 cycles,\n"
+               "           for the nominal, D-10, T-10 and full models of a seed-002 robot (one trial)\n"
+               "  camera   flange camera (seed 001): rendered board images, Zhang calibration, PnP,\n"
+               "           full-pose identification from the camera poses (needs OpenCV: the\n"
+               "           'camera' extra; one trial)")
+    exp.add_argument("name", choices=["seed002", "seed000", "iso9283", "camera"], metavar="NAME",
+                     help="the experiment: seed002, seed000, iso9283 or camera (see below)")
+    exp.add_argument("--trials", type=int, default=None, metavar="N",
+                     help="independent seeded trials averaged (seed002: default 20, seed000: default 10; "
+                          "iso9283 and camera run one trial and ignore it)")
+    exp.add_argument("--seed", type=int, default=0, metavar="S",
+                     help="seed of the random draws (true robot errors, poses, noise); the same seed gives the "
+                          "same numbers (default 0)")
+    exp.add_argument("--json", action="store_true",
+                     help="print the full result as JSON (every trial and statistic) instead of the summary table")
     sub.add_parser("demo", help="calibrate the shipped UR5 tracker data and run seed 002 (3 trials)")
     idt = sub.add_parser("identify", help="identify a robot from a measurement file")
     idt.add_argument("robot", help="built-in robot name, robot file (JSON) or URDF file (.urdf)")

@@ -64,6 +64,7 @@ def add_run(session: Session, *, settings: Settings, body: RunCreate) -> tuple[R
             raise BadInput(f"validation_campaign_id: expected a campaign other than the identification "
                            f"campaign {body.campaign_id}, got the same one (use split instead)")
         n_valid = _campaign_poses(session, body.validation_campaign_id, robot, "validation_campaign_id")
+        _check_same_robot(session, body.robot_id, body.validation_campaign_id, "validation_campaign_id")
     else:
         split = body.split or SplitSpec()
         n_first = round(split.fraction * n)   # as MeasurementSet.split counts
@@ -108,6 +109,21 @@ def _campaign_poses(session: Session, campaign_id: int, robot: Robot, field: str
         raise BadInput(f"{field}: campaign {campaign_id} has {len(q)} joint values per pose, "
                        f"robot {robot.name} has {robot.n_joints} joints")
     return n
+
+
+def _check_same_robot(session: Session, robot_id: int, campaign_id: int, field: str) -> None:
+    """Refuse a campaign measured on another robot: its robot must be a version of the run's
+    robot's lineage (the versions of one lineage are the same physical robot)."""
+    run_robot = session.get(RobotRow, robot_id)
+    campaign = session.get(CampaignRow, campaign_id)
+    assert run_robot is not None and campaign is not None, "checked by add_run / _campaign_poses"
+    measured = session.get(RobotRow, campaign.robot_id)
+    assert measured is not None, f"campaign {campaign_id} names robot {campaign.robot_id}, which does not exist"
+    if (measured.lineage_id or measured.id) != (run_robot.lineage_id or run_robot.id):
+        raise BadInput(f"{field}: campaign {campaign_id} ({campaign.name!r}) was measured on robot "
+                       f"#{measured.id} {measured.name} v{measured.version}, not on the run's robot "
+                       f"#{run_robot.id} {run_robot.name} v{run_robot.version}; expected a campaign of "
+                       f"{run_robot.name} (any version of robot #{run_robot.lineage_id or run_robot.id})")
 
 
 def _check_parameters(robot: Robot, body: RunCreate) -> None:

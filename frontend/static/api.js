@@ -276,13 +276,26 @@
 
   const CONFIG = { displaylogo: false, responsive: true, modeBarButtonsToRemove: ["select2d", "lasso2d"] };
 
+  // the page loads Plotly with `defer` (<script id="plotly-js">): it arrives after this script
+  // and usually after the page's first data; plot() waits for it, ready() for the plots
+  const plotlyTag = document.getElementById("plotly-js");
+  const plotlyLoaded = window.Plotly || !plotlyTag ? Promise.resolve() : new Promise((resolve) => {
+    plotlyTag.addEventListener("load", resolve);
+    plotlyTag.addEventListener("error", resolve);
+  });
+  const drawing = new Set();
+
   function plot(id, traces, layout) {
     const el = typeof id === "string" ? byId(id) : id;
-    if (!window.Plotly) {
-      fill(el, errorBox(new Error("the Plotly bundle did not load (GET /static/vendor/plotly.min.js)")));
-      return Promise.resolve(null);
-    }
-    return window.Plotly.newPlot(el, traces, baseLayout(layout), CONFIG);
+    const done = plotlyLoaded.then(() => {
+      if (!window.Plotly) {
+        fill(el, errorBox(new Error(`the Plotly bundle did not load (GET ${plotlyTag ? plotlyTag.getAttribute("src") : "no Plotly script on this page"})`)));
+        return null;
+      }
+      return window.Plotly.newPlot(el, traces, baseLayout(layout), CONFIG);
+    });
+    drawing.add(done);
+    return done.finally(() => drawing.delete(done));
   }
 
   function axis(title, extra) {
@@ -360,7 +373,9 @@
 
   /** Mark the page as rendered (body[data-ready="1"]): a hook for browser tests, set once
       the page's data was fetched and drawn (or its error shown). */
-  function ready() { document.body.dataset.ready = "1"; }
+  function ready() {
+    Promise.allSettled([...drawing]).then(() => { document.body.dataset.ready = "1"; });
+  }
 
   // --- token in the header -----------------------------------------------------------------
   function updateTokenState() {

@@ -1,10 +1,12 @@
 /* Campaign page: header (close), 3D scatter of the measured points, the nominal model's error
    (from runs), start-a-run form, and the paginated point table. The CSV upload form, its column
-   map and its preview (asked of the server) are campaign-upload.js (window.CampaignUpload). */
+   map and its preview (asked of the server) are campaign-upload.js (window.CampaignUpload); a
+   camera campaign's image import is camera-upload.js (window.CameraUpload). */
 (function () {
   "use strict";
   const RC = window.RC;
   const Upload = window.CampaignUpload;
+  const Camera = window.CameraUpload;
   const { api, h, byId, fill, link, num, badge } = RC;
   const campaignId = Number(byId("page").dataset.campaignId);
   const SCATTER_MAX = 20000;
@@ -57,6 +59,7 @@
       campaign = await api(`/api/campaigns/${campaignId}/close`, { method: "POST" });
       renderHead();
       Upload.renderState(campaign);
+      Camera.renderState(campaign);
     } catch (e) {
       RC.showError("campaign-error", e, "Close");
     }
@@ -223,15 +226,23 @@
       .map((r) => [r.id, `#${r.id} ${r.name} v${r.version}${r.id === campaign.robot_id ? " (campaign's)" : ""}`]), campaign.robot_id);
     labelSchemes(Number(byId("run-robot").value));
     byId("run-robot").addEventListener("change", () => labelSchemes(Number(byId("run-robot").value)));
-    const robotJoints = new Map(robots.map((r) => [r.id, r.n_joints]));
-    const others = campaigns.filter((c) => c.id !== campaignId && c.n_poses > 0 && (n === null || robotJoints.get(c.robot_id) === n));
+    // validation poses must be measured on this robot: a campaign of any version of its lineage
+    // (the API refuses another robot's campaign, whatever its joint count)
+    const byRobot = new Map(robots.map((r) => [r.id, r]));
+    const lineageOf = (id) => { const r = byRobot.get(id); return r ? r.lineage_id : null; };
+    const own = lineageOf(campaign.robot_id);
+    const others = campaigns.filter((c) => c.id !== campaignId && c.n_poses > 0 &&
+      (own === null ? c.robot_id === campaign.robot_id : lineageOf(c.robot_id) === own) &&
+      (n === null || !byRobot.has(c.robot_id) || byRobot.get(c.robot_id).n_joints === n));
     const sel = byId("run-validation-select");
+    const version = (c) => { const r = byRobot.get(c.robot_id); return r && c.robot_id !== campaign.robot_id ? `, robot v${r.version}` : ""; };
     if (others.length) {
-      RC.options(sel, others.slice().reverse().map((c) => [c.id, `#${c.id} ${c.name} (${c.n_poses} poses)`]));
+      RC.options(sel, others.slice().reverse().map((c) => [c.id, `#${c.id} ${c.name} (${c.n_poses} poses${version(c)})`]));
       const sameRobot = others.filter((c) => c.robot_id === campaign.robot_id && c.id > campaignId);
       if (sameRobot.length) sel.value = String(sameRobot[0].id);
     } else {
-      RC.options(sel, [["", "no other campaign with poses"]]);
+      const name = robot ? `${robot.name}` : `robot #${campaign.robot_id}`;
+      RC.options(sel, [["", `no other campaign of ${name} with poses`]]);
       byId("run-validation-campaign").disabled = true;
     }
     const sync = () => {
@@ -284,6 +295,21 @@
     });
   }
 
+  // --- camera images (camera-upload.js) ----------------------------------------------------------
+  function setupCamera() {
+    return Camera.setup({
+      campaign,
+      onImported(updated) {
+        campaign = updated;
+        renderHead();
+        Camera.renderState(campaign);
+        if (campaign.n_poses) { byId("run-submit").disabled = false; RC.clear("run-error"); }
+        loadPage(0);
+        renderScatter();
+      },
+    });
+  }
+
   // --- load -----------------------------------------------------------------------------------
   async function load() {
     try {
@@ -313,7 +339,7 @@
     byId("points-prev").addEventListener("click", () => loadPage(Math.max(0, offset - limit())));
     byId("points-next").addEventListener("click", () => loadPage(offset + limit()));
     byId("points-limit").addEventListener("change", () => loadPage(0));
-    await Promise.all([loadPage(0), renderScatter()]);
+    await Promise.all([loadPage(0), renderScatter(), setupCamera()]);
   }
 
   load().finally(RC.ready);

@@ -49,13 +49,19 @@ def nominal_robot() -> robocal.Robot:
     return robocal.load_robot("rs010n").with_frames(tool={"z": 100.0})
 
 
-def add_robot(factory, robot: robocal.Robot) -> int:
+def add_robot(factory, robot: robocal.Robot, *, name: str | None = None, lineage_of: int | None = None) -> int:
+    """A robot row: version 1 of a new lineage, or (`lineage_of`: a robot id) the next version of that one's."""
     with factory() as s:
-        row = RobotRow(name=robot.name, convention=robot.convention.value, n_joints=robot.n_joints,
-                       spec=robot_to_dict(robot), source="test", version=1, locked=False, created_at=utcnow())
+        version = 1
+        if lineage_of is not None:
+            lineage_of = s.get(RobotRow, lineage_of).lineage_id
+            version = s.scalar(select(func.max(RobotRow.version)).where(RobotRow.lineage_id == lineage_of)) + 1
+        row = RobotRow(name=name or robot.name, convention=robot.convention.value, n_joints=robot.n_joints,
+                       spec=robot_to_dict(robot), source="test", version=version, locked=False, created_at=utcnow(),
+                       lineage_id=lineage_of)
         s.add(row)
         s.flush()
-        row.lineage_id = row.id
+        row.lineage_id = row.lineage_id or row.id
         s.commit()
         return row.id
 
@@ -325,6 +331,40 @@ def test_refused_requests_change_nothing(client: TestClient) -> None:
     assert client.get("/api/runs/compare", params={"ids": "999"}).status_code == 404
     assert client.get("/api/runs/compare", params={"ids": str(a["run"]["id"])}).status_code == 200
     assert counts(factory) == before
+
+
+def test_validation_on_another_robots_campaign_is_refused(client: TestClient) -> None:
+    """A validation campaign must be measured on the run's robot: any version of its lineage,
+    never another robot with the same joint count (its poses say nothing about this one)."""
+    factory = client.app.state.session_factory
+    nominal = nominal_robot()
+    mine = add_robot(factory, nominal, name="RS010N cell 1")
+    other = add_robot(factory, nominal, name="RS010N cell 2")     # same model and joints, another robot
+    mine_v2 = add_robot(factory, nominal, name="RS010N cell 1", lineage_of=mine)
+    ident, valid = simulated(nominal, 30, 10)
+    cid = add_campaign(factory, mine, ident, "identify")
+    on_other = add_campaign(factory, other, valid, "cell 2 validation")
+    on_v2 = add_campaign(factory, mine_v2, valid, "cell 1 v2 validation")
+    before = counts(factory)
+    for robot_id in (mine, mine_v2):
+        r = client.post("/api/runs", json={"robot_id": robot_id, "campaign_id": cid,
+                                           "validation_campaign_id": on_other, "scheme": "full"})
+        assert r.status_code == 422, r.text
+        detail = r.json()["detail"]
+        version = 1 if robot_id == mine else 2
+        assert detail.startswith(f"validation_campaign_id: campaign {on_other} ('cell 2 validation')"), detail
+        assert f"#{other} RS010N cell 2 v1" in detail, detail
+        assert f"the run's robot #{robot_id} RS010N cell 1 v{version}" in detail, detail
+    assert counts(factory) == before   # nothing stored, no robot locked
+
+    # another version of the same robot (lineage) is the same robot: accepted, either way round
+    for robot_id, vid in ((mine, on_v2), (mine_v2, on_v2)):
+        created = post_run(client, robot_id=robot_id, campaign_id=cid, validation_campaign_id=vid, scheme="full")
+        assert created["run"]["validation_campaign_id"] == vid
+        assert created["run"]["robot_id"] == robot_id
+    after = counts(factory)
+    assert after[RunRow.__tablename__] == before[RunRow.__tablename__] + 2
+    assert after[JobRow.__tablename__] == before[JobRow.__tablename__] + 2
 
 
 def test_execute_run_is_idempotent(client: TestClient) -> None:
