@@ -1,7 +1,13 @@
 /* Comparison page (/compare?ids=1,2,3): schemes on the same validation poses, from
-   GET /api/runs/compare. Histograms use exactly the API's edges and counts: plot ids
-   hist-norm / hist-x / hist-y / hist-z, one bar trace per series named "before" or the run
-   id ("1", "2", …), y = the API's counts, customdata = [lo, hi] bin edges (mm). */
+   GET /api/runs/compare. Every trace is named by its series' label ("before (nominal)",
+   "#12 T-10"), shown in the plot's legend, and carries meta = [series key, label] (key
+   "before" or the run id as a string, as the API's histograms and errors_mm name them).
+   * hist-norm / hist-x / hist-y / hist-z: exactly the API's shared edges and counts (one bar
+     trace per series, x = bin centres, width = bin widths, customdata = [lo, hi] mm);
+   * hist-calibrated: the calibrated series only, bins of their own computed here from the
+     per-point |e| (errors_mm), grouped bars, customdata = [lo, hi] mm;
+   * plot-ecdf: the empirical CDF of |e| per series (fraction of poses with |e| ≤ x);
+   * plot-mae, plot-per-point (log axis with 0.01 / 0.1 / 1 mm ticks). */
 (function () {
   "use strict";
   const RC = window.RC;
@@ -31,8 +37,7 @@
 
   function legend(series) {
     fill("compare-legend", series.map((s) => h("span", { class: "legend-item", dataset: { series: s.key } },
-      h("span", { class: "sw", style: `background:${s.color}` }), s.run ? link(`/runs/${s.run.id}`, s.label) : s.label,
-      h("span", { class: "muted" }, ` (trace "${s.key}")`))));
+      h("span", { class: "sw", style: `background:${s.color}` }), s.run ? link(`/runs/${s.run.id}`, s.label) : s.label)));
   }
 
   function improvement(before, after) {
@@ -65,46 +70,89 @@
     })));
   }
 
+  const LEGEND = { orientation: "h", x: 0, y: 1.02, xanchor: "left", yanchor: "bottom", font: { size: 11.5 } };
+  const HOVER_BIN = "%{meta[1]}<br>%{customdata[0]:.4g} … %{customdata[1]:.4g} mm: %{y} pose(s)<extra></extra>";
+
+  function layout(extra) { return Object.assign({ showlegend: true, legend: LEGEND, margin: { l: 62, r: 16, t: 44, b: 50 } }, extra); }
+
+  /** The API's histogram (shared edges): "before" filled light, each scheme as a solid outline. */
   function renderHistogram(key, hist, series, title) {
     const edges = hist.edges;
-    const centers = edges.slice(0, -1).map((e, i) => (e + edges[i + 1]) / 2);
-    const widths = edges.slice(0, -1).map((e, i) => edges[i + 1] - e);
-    const bins = edges.slice(0, -1).map((e, i) => [e, edges[i + 1]]);
+    const { centers, widths, ranges } = RC.binsOf(edges);
     const present = series.filter((s) => Array.isArray(hist[s.key]));
     const traces = present.map((s) => ({
-      type: "bar", name: s.key, meta: s.label, x: centers, y: hist[s.key], width: widths, customdata: bins,
-      marker: { color: s.color, line: { color: s.color, width: 1 } }, opacity: 0.55,
-      hovertemplate: "%{meta}<br>%{customdata[0]:.4f} … %{customdata[1]:.4f} mm: %{y} pose(s)<extra></extra>",
+      type: "bar", name: s.label, meta: [s.key, s.label], x: centers, y: hist[s.key], width: widths, customdata: ranges,
+      marker: { color: RC.alpha(s.color, s.run ? 0.12 : 0.45), line: { color: s.color, width: s.run ? 2 : 1 } },
+      hovertemplate: HOVER_BIN,
     }));
-    RC.plot(`hist-${key}`, traces, {
-      barmode: "overlay", bargap: 0, showlegend: false,
+    RC.plot(`hist-${key}`, traces, layout({
+      barmode: "overlay", bargap: 0,
       xaxis: RC.axis(title, { range: [edges[0], edges[edges.length - 1]] }), yaxis: RC.axis("poses per bin", { rangemode: "tozero" }),
-    });
+    }));
     fill(`hist-${key}-csv`, RC.csvButton(`hist-${key}-csv-button`, `histogram-${key}.csv`, () => ({
       header: ["bin_lo_mm", "bin_hi_mm", ...present.map((s) => s.key)],
-      rows: bins.map((b, i) => [b[0], b[1], ...present.map((s) => hist[s.key][i])]),
+      rows: ranges.map((b, i) => [b[0], b[1], ...present.map((s) => hist[s.key][i])]),
+    })));
+    return widths[0];
+  }
+
+  /** The calibrated series only, on bins of their own (from errors_mm), as grouped bars. */
+  function renderCalibrated(norms, series, sharedWidth) {
+    const runs = series.filter((s) => s.run);
+    const edges = RC.linearBins(runs.flatMap((s) => norms.get(s.key)), { from0: true });
+    const { centers, ranges } = RC.binsOf(edges);
+    const counts = new Map(runs.map((s) => [s.key, RC.countIn(norms.get(s.key), edges)]));
+    const width = edges[1] - edges[0];
+    RC.plot("hist-calibrated", runs.map((s) => ({
+      type: "bar", name: s.label, meta: [s.key, s.label], x: centers, y: counts.get(s.key), customdata: ranges,
+      marker: { color: s.color, line: { color: "#ffffff", width: 0.5 } }, hovertemplate: HOVER_BIN,
+    })), layout({
+      barmode: "group", bargap: 0.12, bargroupgap: 0.04,
+      xaxis: RC.axis("|e| (mm)", { range: [edges[0], edges[edges.length - 1]] }), yaxis: RC.axis("poses per bin", { rangemode: "tozero" }),
+    }));
+    fill("hist-calibrated-aside", `after calibration only: bins of ${RC.sig(width, 3)} mm computed here from the per-point errors`,
+      RC.finite(sharedWidth) ? ` (the shared histogram's: ${RC.sig(sharedWidth, 3)} mm)` : "");
+    fill("hist-calibrated-csv", RC.csvButton("hist-calibrated-csv-button", "histogram-norm-calibrated.csv", () => ({
+      header: ["bin_lo_mm", "bin_hi_mm", ...runs.map((s) => s.key)],
+      rows: ranges.map((b, i) => [b[0], b[1], ...runs.map((s) => counts.get(s.key)[i])]),
+    })));
+  }
+
+  /** Empirical CDF of |e| per series on a log axis, with the median and 95 % lines. */
+  function renderEcdf(norms, series) {
+    const curves = new Map(series.map((s) => [s.key, RC.ecdf(norms.get(s.key))]));
+    const all = series.flatMap((s) => norms.get(s.key));
+    const level = (y, text) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color: "#9aa3b2", dash: "dot", width: 1 }, label: { text, textposition: "start", font: { size: 10, color: "#5f6878" } } });
+    RC.plot("plot-ecdf", series.map((s) => ({
+      type: "scatter", mode: "lines", name: s.label, meta: [s.key, s.label], x: curves.get(s.key).x, y: curves.get(s.key).y,
+      line: { color: s.color, width: 2, shape: "hv" }, hovertemplate: "%{meta[1]}<br>|e| ≤ %{x:.4g} mm on %{y:.1%} of the poses<extra></extra>",
+    })), layout({
+      xaxis: RC.logAxis("|e| (mm, log scale)", all), yaxis: RC.axis("fraction of poses with |e| ≤ x", { range: [0, 1.02], tickformat: ".0%", dtick: 0.25 }),
+      shapes: [level(0.5, "median"), level(0.95, "95 %")],
+    }));
+    fill("ecdf-csv", RC.csvButton("ecdf-csv-button", "ecdf-norm.csv", () => ({
+      header: ["series", "norm_mm", "fraction_le"],
+      rows: series.flatMap((s) => curves.get(s.key).x.slice(1).map((x, i) => [s.key, x, curves.get(s.key).y[i + 1]])),
     })));
   }
 
   function renderMae(series) {
     const traces = series.map((s) => ({
-      type: "bar", name: s.key, meta: s.label, x: AXES.map((a) => `e${a}`), y: AXES.map((a) => s.stats[`mae_${a}`]),
-      marker: { color: s.color }, hovertemplate: "%{meta}<br>MAE %{x}: %{y:.4f} mm<extra></extra>",
+      type: "bar", name: s.label, meta: [s.key, s.label], x: AXES.map((a) => `e${a}`), y: AXES.map((a) => s.stats[`mae_${a}`]),
+      marker: { color: s.color }, hovertemplate: "%{meta[1]}<br>MAE %{x}: %{y:.4f} mm<extra></extra>",
     }));
-    RC.plot("plot-mae", traces, { barmode: "group", showlegend: false, xaxis: RC.axis("axis"), yaxis: RC.axis("mean absolute error (mm)", { rangemode: "tozero" }) });
+    RC.plot("plot-mae", traces, layout({ barmode: "group", xaxis: RC.axis("axis"), yaxis: RC.axis("mean absolute error (mm)", { rangemode: "tozero" }) }));
     fill("mae-csv", RC.csvButton("mae-csv-button", "mae-per-axis.csv", () => ({
       header: ["series", "mae_x_mm", "mae_y_mm", "mae_z_mm"], rows: series.map((s) => [s.key, ...AXES.map((a) => s.stats[`mae_${a}`])]),
     })));
   }
 
-  function renderPoints(data, series) {
+  function renderPoints(data, series, norms) {
     const ids = data.pose_ids;
-    const norm = (e) => Math.hypot(e[0], e[1], e[2]);
-    const norms = new Map(series.map((s) => [s.key, (data.errors_mm[s.key] || []).map(norm)]));
     RC.plot("plot-per-point", series.map((s) => ({
-      type: "scatter", mode: "lines+markers", name: s.key, meta: s.label, x: ids, y: norms.get(s.key),
-      line: { color: s.color, width: 1 }, marker: { size: 4 }, hovertemplate: "%{meta}<br>%{x}: %{y:.4f} mm<extra></extra>",
-    })), { showlegend: false, xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.axis("|e| (mm)", { type: "log", dtick: 1 }) });
+      type: "scatter", mode: "lines+markers", name: s.label, meta: [s.key, s.label], x: ids, y: norms.get(s.key),
+      line: { color: s.color, width: 1 }, marker: { size: 4 }, hovertemplate: "%{meta[1]}<br>%{x}: %{y:.4f} mm<extra></extra>",
+    })), layout({ xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.logAxis("|e| (mm, log scale)", series.flatMap((s) => norms.get(s.key))) }));
     fill("per-point-plot-csv", RC.csvButton("per-point-plot-csv-button", "per-point-norm.csv", () => ({
       header: ["pose_id", ...series.map((s) => `${s.key}_norm_mm`)], rows: ids.map((id, i) => [id, ...series.map((s) => norms.get(s.key)[i])]),
     })));
@@ -167,10 +215,13 @@
     fill("summary-aside", `3D position error on ${data.pose_ids.length} validation poses (never used to identify), mm`);
     legend(series);
     renderSummary(series);
-    renderHistogram("norm", data.histograms.norm, series, "|e| (mm)");
+    const norms = new Map(series.map((s) => [s.key, (data.errors_mm[s.key] || []).map((e) => Math.hypot(e[0], e[1], e[2]))]));
+    const shared = renderHistogram("norm", data.histograms.norm, series, "|e| (mm)");
+    renderCalibrated(norms, series, shared);
+    renderEcdf(norms, series);
     AXES.forEach((a) => renderHistogram(a, data.histograms[a], series, `e${a} (mm)`));
     renderMae(series);
-    renderPoints(data, series);
+    renderPoints(data, series, norms);
   }
 
   load().finally(RC.ready);

@@ -131,23 +131,57 @@
 
   function norms(errors) { return errors.map((e) => Math.hypot(e[0], e[1], e[2])); }
 
+  /** Validation errors: a histogram of |e| before / after on log-spaced bins (plot-hist: bar
+      traces, x = log10 of the bin centre on a linear axis labelled in mm, customdata = [lo, hi]
+      mm), |e| per pose on a log axis (plot-residuals), and the after-residual components as
+      per-axis histograms on shared symmetric bins (plot-residuals-xyz). */
   function renderResiduals(res) {
     const v = res.validation;
     const ids = v.pose_ids;
     const before = norms(v.errors_before_mm);
     const after = norms(v.errors_after_mm);
+    const afterName = `after (${RC.runScheme(run)})`;
+    const afterColor = RC.COLORS[run.scheme] || RC.COLORS.full;
+    const legend = { orientation: "h", x: 0, y: 1.02, xanchor: "left", yanchor: "bottom" };
+    const margin = { l: 62, r: 16, t: 40, b: 50 };
+    const hoverBin = "%{fullData.name}<br>%{customdata[0]:.4g} … %{customdata[1]:.4g} mm: %{y} pose(s)<extra></extra>";
+
+    const edges = RC.logBins(before.concat(after));
+    const { ranges } = RC.binsOf(edges);
+    const logEdges = edges.map(Math.log10);
+    const mids = ranges.map(([lo, hi]) => (Math.log10(lo) + Math.log10(hi)) / 2);
+    const widths = logEdges.slice(1).map((e, i) => e - logEdges[i]);
+    const ticks = RC.logTicks(edges[0], edges[edges.length - 1]);
+    const histCounts = { before: RC.countIn(before, edges), after: RC.countIn(after, edges) };
+    RC.plot("plot-hist", [
+      { type: "bar", name: "before (nominal)", x: mids, y: histCounts.before, width: widths, customdata: ranges,
+        marker: { color: RC.alpha(RC.COLORS.before, 0.55), line: { color: RC.COLORS.before, width: 1 } }, hovertemplate: hoverBin },
+      { type: "bar", name: afterName, x: mids, y: histCounts.after, width: widths, customdata: ranges,
+        marker: { color: RC.alpha(afterColor, 0.55), line: { color: afterColor, width: 1.5 } }, hovertemplate: hoverBin },
+    ], { barmode: "overlay", bargap: 0, legend, margin,
+      xaxis: RC.axis("|e| (mm, log-spaced bins)", { zeroline: false, tickmode: "array", tickvals: ticks.tickvals.map(Math.log10), ticktext: ticks.ticktext, range: [logEdges[0], logEdges[logEdges.length - 1]] }),
+      yaxis: RC.axis("poses per bin", { rangemode: "tozero" }) });
+    fill("hist-csv", RC.csvButton("hist-csv-button", `run-${run.id}-histogram.csv`, () => ({
+      header: ["bin_lo_mm", "bin_hi_mm", "before", "after"], rows: ranges.map((b, i) => [b[0], b[1], histCounts.before[i], histCounts.after[i]]) })));
+
     RC.plot("plot-residuals", [
-      { type: "scatter", mode: "markers+lines", name: "before", x: ids, y: before, line: { color: RC.COLORS.before, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>before</extra>" },
-      { type: "scatter", mode: "markers+lines", name: `after (${RC.runScheme(run)})`, x: ids, y: after, line: { color: RC.COLORS[run.scheme] || RC.COLORS.full, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>after</extra>" },
-    ], { xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.axis("|e| (mm)", { type: "log", dtick: 1 }), legend: { orientation: "h", y: 1.12 } });
+      { type: "scatter", mode: "markers+lines", name: "before (nominal)", x: ids, y: before, line: { color: RC.COLORS.before, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>before</extra>" },
+      { type: "scatter", mode: "markers+lines", name: afterName, x: ids, y: after, line: { color: afterColor, width: 1 }, marker: { size: 5 }, hovertemplate: "%{x}: %{y:.4f} mm<extra>after</extra>" },
+    ], { xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.logAxis("|e| (mm, log scale)", before.concat(after)), legend, margin });
     fill("residuals-csv", RC.csvButton("residuals-csv-button", `run-${run.id}-per-point-error.csv`, () => ({
       header: ["pose_id", "before_mm", "after_mm"], rows: ids.map((id, i) => [id, before[i], after[i]]) })));
+
     const axes = ["x", "y", "z"];
     const colors = ["#c0392b", "#2e9e44", "#1f5fbf"];
+    const comp = axes.map((_, k) => v.errors_after_mm.map((e) => e[k]));
+    const xyzEdges = RC.linearBins(comp.flat(), { symmetric: true, maxBins: 40 });
+    const xyz = RC.binsOf(xyzEdges);
+    const xyzCounts = comp.map((c) => RC.countIn(c, xyzEdges));
     RC.plot("plot-residuals-xyz", axes.map((a, k) => ({
-      type: "bar", name: `e${a}`, x: ids, y: v.errors_after_mm.map((e) => e[k]), marker: { color: colors[k] },
-      hovertemplate: `%{x}: e${a} %{y:.4f} mm<extra></extra>` })),
-    { barmode: "group", bargap: 0.25, xaxis: RC.axis("validation pose", { type: "category" }), yaxis: RC.axis("e after (mm)"), legend: { orientation: "h", y: 1.12 } });
+      type: "bar", name: `e${a}`, x: xyz.centers, y: xyzCounts[k], customdata: xyz.ranges, marker: { color: colors[k] }, hovertemplate: hoverBin })),
+    { barmode: "group", bargap: 0.12, bargroupgap: 0.03, legend, margin,
+      xaxis: RC.axis("e after, per axis (mm)", { range: [xyzEdges[0], xyzEdges[xyzEdges.length - 1]], zeroline: true }), yaxis: RC.axis("poses per bin", { rangemode: "tozero" }) });
+    fill("residuals-xyz-aside", `e = measured − model on ${ids.length} validation poses; bins of ${RC.sig(xyzEdges[1] - xyzEdges[0], 3)} mm; the CSV has every pose`);
     fill("residuals-xyz-csv", RC.csvButton("residuals-xyz-csv-button", `run-${run.id}-residuals-after.csv`, () => ({
       header: ["pose_id", "ex_mm", "ey_mm", "ez_mm"], rows: ids.map((id, i) => [id, ...v.errors_after_mm[i]]) })));
   }
@@ -213,19 +247,19 @@
       header: ["index", "at_nominal", "at_estimate"], rows: a.singular_values.map((v, i) => [i + 1, v, b ? b.singular_values[i] : null]) })));
 
     const keys = ["O1", "O2", "O3", "O4", "O5", "condition_number"];
-    fill("obs-indices", h("table", { class: "grid", id: "obs-table" },
+    fill("obs-indices", h("div", { class: "scroll" }, h("table", { class: "grid", id: "obs-table" },
       h("thead", {}, h("tr", {}, h("th", {}, "index"), h("th", {}, "definition"), h("th", { class: "num" }, "at nominal"), b ? h("th", { class: "num" }, "at estimate") : null)),
-      h("tbody", {}, keys.map((k) => h("tr", { id: `obs-${k}` }, h("td", {}, k === "condition_number" ? "condition number" : k), h("td", { class: "muted" }, INDEX_TEXT[k]),
+      h("tbody", {}, keys.map((k) => h("tr", { id: `obs-${k}` }, h("td", {}, k === "condition_number" ? "condition number" : k), h("td", { class: "muted wrap" }, INDEX_TEXT[k]),
         h("td", { class: "num" }, sig(a.indices[k], 4)), b ? h("td", { class: "num" }, sig(b.indices[k], 4)) : null)),
-        h("tr", {}, h("td", {}, "rank"), h("td", { class: "muted" }, `singular values above the threshold ${sig(a.threshold, 3)} (noise σ ${sig(a.noise_mm, 3)} mm)`),
-          h("td", { class: "num" }, `${a.rank} / ${a.n_parameters}`), b ? h("td", { class: "num" }, `${b.rank} / ${b.n_parameters}`) : null))),
+        h("tr", {}, h("td", {}, "rank"), h("td", { class: "muted wrap" }, `singular values above the threshold ${sig(a.threshold, 3)} (noise σ ${sig(a.noise_mm, 3)} mm)`),
+          h("td", { class: "num" }, `${a.rank} / ${a.n_parameters}`), b ? h("td", { class: "num" }, `${b.rank} / ${b.n_parameters}`) : null)))),
     h("p", { class: "hint" }, `Indices over the ${a.fitted.length} fitted columns (sₘ the smallest of them); larger O1–O5 and a smaller condition number mean a better-conditioned campaign.`));
 
     fill("redundant-list", a.redundant.length
-      ? RC.table([
+      ? h("div", { class: "scroll" }, RC.table([
         { label: "parameter", render: (r) => h("code", {}, r.parameter) },
         { label: "≡ combination", cls: "wrap", render: (r) => h("code", {}, r.text.split("≡").slice(1).join("≡").trim() || r.combination.join(", ")) },
-      ], a.redundant, { id: "redundant-table" })
+      ], a.redundant, { id: "redundant-table" }))
       : h("p", { class: "state empty" }, "None: no parameter is a combination of the others for this campaign."));
     fill("unobservable-list", a.unobservable.length
       ? h("div", { id: "unobservable-tags" }, a.unobservable.map((n) => h("span", { class: "tag" }, n)),
@@ -237,12 +271,32 @@
       : h("p", { class: "state empty" }, "None."));
   }
 
+  /** LM's cost history (fit.history: ½Σr² at each Jacobian evaluation, i.e. at each point the
+      solver accepted — rejected trial steps are not recorded). A rise can only be the start of
+      a new solve (a re-solve after fixing parameters): drawn in red and labelled. */
   function renderHistory(res) {
     const hist = res.fit.history || [];
     if (!hist.length) { RC.empty("plot-history", "No iteration history recorded."); return; }
-    RC.plot("plot-history", [{ type: "scatter", mode: "lines+markers", x: hist.map((_, i) => i + 1), y: hist, line: { color: "#1f5fbf" }, hovertemplate: "step %{x}: %{y:.6g} mm²<extra></extra>" }],
-      { xaxis: RC.axis("accepted step", { dtick: 1 }), yaxis: RC.axis("cost ½Σr² (mm²)", { type: "log", exponentformat: "power" }), showlegend: false });
-    fill("history-csv", RC.csvButton("history-csv-button", `run-${run.id}-history.csv`, () => ({ header: ["step", "cost_mm2"], rows: hist.map((c, i) => [i + 1, c]) })));
+    const steps = hist.map((_, i) => i + 1);
+    const rose = hist.map((c, i) => i > 0 && c > hist[i - 1] * (1 + 1e-9));
+    let big = -1;
+    hist.forEach((c, i) => { if (i > 0 && c > 0 && (big < 0 || hist[i - 1] / c > hist[big - 1] / hist[big])) big = i; });
+    const ratio = big > 0 ? hist[big - 1] / hist[big] : 1;
+    const notes = rose.flatMap((r, i) => (r ? [{ x: i + 1, y: Math.log10(hist[i]), text: "cost rose: a new solve starts", showarrow: true, arrowhead: 2, ax: 0, ay: -28, font: { size: 10.5, color: "#b3261e" } }] : []));
+    if (ratio >= 3) notes.push({ x: big + 1, y: Math.log10(hist[big]), text: `cost ÷${RC.sig(ratio, 2)} in one step`, showarrow: true, arrowhead: 2, ax: 40, ay: -30, font: { size: 10.5, color: "#5f6878" } });
+    RC.plot("plot-history", [{ type: "scatter", mode: "lines+markers", name: "cost", x: steps, y: hist, line: { color: "#1f5fbf" },
+      marker: { size: 7, color: rose.map((r) => (r ? "#b3261e" : "#1f5fbf")), symbol: rose.map((r) => (r ? "triangle-up" : "circle")) },
+      customdata: rose.map((r) => (r ? "cost rose: the start of a new solve" : "accepted step")),
+      hovertemplate: "evaluation %{x}: %{y:.6g} mm²<br>%{customdata}<extra></extra>" }],
+    { xaxis: RC.axis("Jacobian evaluation (a point LM accepted)", hist.length <= 20 ? { dtick: 1 } : {}),
+      yaxis: RC.logAxis("cost ½Σr² (mm², log scale)", hist.filter((c) => c > 0)), showlegend: false, annotations: notes });
+    const rises = rose.filter(Boolean).length;
+    fill("history-note", h("p", { class: "hint", id: "history-hint" },
+      `Each point is the cost at a point Levenberg–Marquardt accepted: it evaluates the Jacobian only there, so the trial steps it rejected (whose cost rose) are not in this history; the trust region grows and shrinks between these points. `,
+      run.scheme === "frames" ? "" : "The solve runs in stages: first the base and tool frames alone (the \u201cframes registered\u201d model), then this scheme's parameters from there — a steep drop is usually where the scheme's own parameters start to move, not a jump of the solver (the result does not record where the stages meet). ",
+      rises ? `${rises} rise(s), in red: a new solve started there (parameters that lost observability were fixed and the fit repeated).` : "The cost never rose.",
+      ` ${hist.length} evaluations; ${res.fit.converged ? "converged" : "NOT converged"}.`));
+    fill("history-csv", RC.csvButton("history-csv-button", `run-${run.id}-history.csv`, () => ({ header: ["evaluation", "cost_mm2"], rows: hist.map((c, i) => [i + 1, c]) })));
   }
 
   function setupTargets() {
@@ -277,36 +331,8 @@
     return window.RunController.render(run);
   }
 
-  // --- 3D view --------------------------------------------------------------------------------
-  async function renderViewer() {
-    const box = byId("viewer-box");
-    try {
-      // showing the run switches every open viewer tab: a write (it carries the token when one is set);
-      // without the token the viewer is still shown, at the run it shows already
-      let v, note = null;
-      try {
-        v = await api("/api/viewer", { method: "POST", json: { run_id: runId } });
-      } catch (e) {
-        if (!(e instanceof RC.ApiError && e.status === 401)) throw e;
-        v = await api("/api/viewer");
-        note = " (enter the API token at the top right to show this run: the viewer shows the run chosen last)";
-      }
-      if (!v || !v.url) throw new RC.ApiError(503, "the API gave no viewer URL", "GET", "/api/viewer");
-      // a viewer reachable from other PCs asks for the token once (then it keeps a cookie)
-      const src = v.token_required && RC.token() ? `${v.url}?token=${encodeURIComponent(RC.token())}` : v.url;
-      fill(box, h("p", { class: "hint", id: "viewer-status" }, "Served by the workbench's viser process: ", h("a", { href: src, target: "_blank", rel: "noopener", id: "viewer-open" }, "open in a new tab"), note && h("span", { class: "muted" }, note)),
-        h("iframe", { id: "viewer-frame", class: "viewer", src, title: `3D view of run ${runId}` }));
-    } catch (e) {
-      if (e instanceof RC.ApiError && e.status === 409) {
-        // the run has no result yet: say so, and ask again once the job has finished
-        fill(box, h("p", { class: "state empty", id: "viewer-status" }, "3D view: waiting for the run to finish"));
-        return;
-      }
-      const off = e instanceof RC.ApiError && (e.status === 404 || e.status === 503);
-      fill(box, h("p", { class: `state ${off ? "empty" : "error"}`, id: "viewer-status" },
-        off ? "3D view not running" : "3D view unavailable: ", off ? h("span", { class: "muted" }, ` (the workbench's viewer is off or not started: ${e.detail})`) : e.message));
-    }
-  }
+  // --- 3D view (run-viewer.js) -----------------------------------------------------------------
+  const renderViewer = () => window.RunViewer.render(runId);
 
   // --- load -----------------------------------------------------------------------------------
   async function load() {

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from robocal_workbench.backend.api.routes.pages import PLOTLY_ROUTE
+from robocal_workbench.backend.api.routes.pages import IMMUTABLE, PLOTLY_ROUTE, accepts_gzip, plotly_url, plotly_version
 from robocal_workbench.backend.main import create_app
 from robocal_workbench.frontend import STATIC_DIR, TEMPLATES_DIR
 
@@ -31,7 +31,11 @@ PAGES = {
                                            "upload-decimal", "upload-length-unit", "upload-angle-unit",
                                            "upload-map-columns", "upload-columns", "upload-preview", "upload-submit",
                                            "upload-error", "upload-result", "points-box", "points-prev",
-                                           "points-next"]),
+                                           "points-next", "camera-panel", "camera-form", "camera-images",
+                                           "camera-joints", "camera-joint-unit", "camera-source-intrinsics",
+                                           "camera-source-calibration", "camera-intrinsics", "camera-calibration",
+                                           "camera-board-type", "camera-submit", "camera-error", "camera-job-box",
+                                           "camera-images-box"]),
     "/campaigns/1/iso": ("iso.js", True, ["iso-error", "iso-result", "plot-iso", "iso-table-box"]),
     "/runs/1": ("run.js", True, ["run-head", "job-box", "result-empty", "result", "plot-residuals", "params-box",
                                  "plot-singular", "obs-indices", "redundant-list", "unobservable-list",
@@ -60,10 +64,13 @@ def test_page_answers_html_with_its_scripts(client: TestClient, url: str) -> Non
     html = resp.text
     assert '<script src="/static/api.js"></script>' in html
     assert f'<script src="/static/{script}"></script>' in html
-    assert ('<script src="/static/vendor/plotly.min.js"></script>' in html) is plots
+    # Plotly deferred, under its versioned URL (RC.plot waits for its load event)
+    plotly_tag = f'<script id="plotly-js" defer src="{plotly_url()}"></script>'
+    assert (plotly_tag in html) is plots
+    assert ("plotly" in html) is plots
     assert html.index("/static/api.js") < html.index(f"/static/{script}")  # api.js first: pages use window.RC
     if plots:
-        assert html.index("plotly.min.js") < html.index(f"/static/{script}")
+        assert html.index(plotly_tag) < html.index("/static/api.js")   # its tag precedes the listener api.js sets
     assert '<link rel="stylesheet" href="/static/app.css">' in html
     for element_id in ["token-form", "token-input", "token-save", "token-state", "page", *ids]:
         assert f'id="{element_id}"' in html, element_id
@@ -95,13 +102,64 @@ def test_query_text_is_escaped(client: TestClient) -> None:
 
 def test_plotly_bundle_is_served_from_the_installed_package(client: TestClient) -> None:
     bundle = Path(str(resources.files("plotly") / "package_data" / "plotly.min.js"))
-    resp = client.get(PLOTLY_ROUTE)
+    raw = bundle.read_bytes()
+    version = plotly_version()
+    assert version is not None and f"plotly.js v{version}".encode() in raw[:200]
+    assert plotly_url() == f"/static/vendor/plotly-{version}.min.js"
+    # a browser (Accept-Encoding: gzip): 1.5 MB of gzip instead of 4.8 MB, cached for a year
+    resp = client.get(plotly_url(), headers={"Accept-Encoding": "gzip, deflate, br"})
     assert resp.status_code == 200
     assert resp.headers["content-type"].startswith("text/javascript")
-    assert resp.content == bundle.read_bytes()
-    assert b"plotly.js v" in resp.content[:200]
+    assert resp.headers["content-encoding"] == "gzip"
+    assert resp.headers["cache-control"] == IMMUTABLE == "public, max-age=31536000, immutable"
+    assert resp.headers["vary"] == "Accept-Encoding"
+    sent = int(resp.headers["content-length"])
+    assert sent < 0.35 * len(raw), (sent, len(raw))   # measured: 1 468 879 of 4 815 814 bytes
+    assert resp.content == raw                         # httpx decoded it: the bundle itself
+    # a client without gzip gets the file as it is, with the same caching
+    plain = client.get(plotly_url(), headers={"Accept-Encoding": "identity"})
+    assert plain.status_code == 200 and "content-encoding" not in plain.headers
+    assert int(plain.headers["content-length"]) == len(raw) and plain.content == raw
+    assert plain.headers["cache-control"] == IMMUTABLE
+    # a revalidation costs nothing
+    etag = resp.headers["etag"]
+    assert client.get(plotly_url(), headers={"If-None-Match": etag}).status_code == 304
+    # the old unversioned URL and another version's redirect to this one (not cached)
+    for old in (PLOTLY_ROUTE, "/static/vendor/plotly-0.0.1.min.js"):
+        moved = client.get(old, follow_redirects=False)
+        assert moved.status_code == 307 and moved.headers["location"] == plotly_url(), old
     # never a copy committed next to the dashboard's own assets
     assert not any(p.name.startswith("plotly") for p in STATIC_DIR.rglob("*"))
+
+
+@pytest.mark.parametrize(("header", "gzip"), [
+    ("gzip", True), ("gzip, deflate, br", True), ("br;q=1.0, gzip;q=0.8", True), ("*", True), ("x-gzip", True),
+    ("", False), ("identity", False), ("br", False), ("gzip;q=0", False), ("gzip;q=0.000, br", False),
+    ("gzip;q=nonsense", False),
+])
+def test_accept_encoding_is_read_with_its_q_values(header: str, gzip: bool) -> None:
+    assert accepts_gzip(header) is gzip
+
+
+def test_serve_takes_a_viewer_port_flag(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`robocal serve --viewer-port N`: in its --help, and it beats ROBOCAL_VIEWER_PORT."""
+    import argparse
+
+    from robocal_workbench.backend.cli import register_serve, settings_from_args
+
+    parser = argparse.ArgumentParser(prog="robocal")
+    register_serve(parser.add_subparsers(dest="command"))
+    monkeypatch.setenv("ROBOCAL_VIEWER_PORT", "8099")
+    assert settings_from_args(parser.parse_args(["serve"])).viewer_port == 8099
+    assert settings_from_args(parser.parse_args(["serve", "--viewer-port", "9123"])).viewer_port == 9123
+    with pytest.raises(SystemExit):
+        parser.parse_args(["serve", "--viewer-port", "eighty"])
+    from tests.support import robocal_command
+
+    out = subprocess.run(robocal_command() + ["serve", "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert re.search(r"--viewer-port PORT\s+port of the 3D viewer", out.stdout), out.stdout
+    assert "ROBOCAL_VIEWER_PORT" in out.stdout
 
 
 @pytest.mark.parametrize("url", list(PAGES))
@@ -145,7 +203,9 @@ def test_pages_work_behind_a_path_prefix(settings) -> None:
         html = c.get("/runs/1").text
     assert '<meta name="robocal-root" content="/robocal">' in html
     assert '<script src="/robocal/static/api.js"></script>' in html
-    assert '<script src="/robocal/static/vendor/plotly.min.js"></script>' in html
+    assert f'<script id="plotly-js" defer src="/robocal{plotly_url()}"></script>' in html
+    moved = c.get(PLOTLY_ROUTE, follow_redirects=False)
+    assert moved.headers["location"] == f"/robocal{plotly_url()}"
 
 
 def _ids_used(js: str) -> set[str]:
@@ -173,12 +233,12 @@ def test_ids_the_scripts_use_exist(client: TestClient, url: str) -> None:
 
 
 def test_comparison_histograms_have_stable_ids_and_trace_names() -> None:
-    """The contract browser tests use: hist-<norm|x|y|z>, one bar trace per series named
-    "before" or the run id, y = the API's counts."""
+    """The contract browser tests use: hist-<norm|x|y|z>, one bar trace per series named by
+    its label and keyed "before" or the run id in meta[0], y = the API's counts."""
     js = (STATIC_DIR / "compare.js").read_text(encoding="utf-8")
     assert 'RC.plot(`hist-${key}`' in js
     assert 'renderHistogram("norm"' in js and "AXES.forEach((a) => renderHistogram(a" in js
-    assert 'name: s.key' in js and 'y: hist[s.key]' in js
+    assert 'name: s.label, meta: [s.key, s.label]' in js and 'y: hist[s.key]' in js
     assert 'key: "before"' in js and "key: String(r.id)" in js
 
 

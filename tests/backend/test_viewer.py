@@ -5,19 +5,23 @@ viser's client page served from the installed package."""
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import http.client
 import inspect
+import itertools
 import logging
 import math
 import os
 import re
 import socket
+import time
 import urllib.request
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 import viser
@@ -26,6 +30,7 @@ from fastapi.testclient import TestClient
 from markdown_it import MarkdownIt
 from scipy.spatial.transform import Rotation
 from sqlalchemy import insert
+from viser._messages import ViewerCameraMessage
 from websockets.exceptions import InvalidStatus
 
 import robocal
@@ -45,14 +50,19 @@ from robocal_workbench.backend.viewer.guard import COOKIE_NAME, VISER_VERSION, V
 from robocal_workbench.backend.viewer.scene import (
     CALIBRATED_COLOR,
     NOMINAL_COLOR,
+    VIRIDIS,
     ArmScene,
+    auto_exaggeration,
+    color_top_mm,
+    error_colors,
     exaggerate_frames,
+    nice_step,
     residual_segments,
     scene_frames,
     to_scene_m,
     wxyz_from_matrix,
 )
-from robocal_workbench.backend.viewer.server import ViewerHandle
+from robocal_workbench.backend.viewer.server import ClientView, ViewerHandle, worst_pose
 from robocal_workbench.backend.viewer.start import start_viewer
 from robocal_workbench.backend.viewer.text import Markdown, to_markdown, to_plain
 from robocal_workbench.backend.worker import queue
@@ -143,13 +153,8 @@ def test_arm_scene_adds_nodes_in_metres(server: viser.ViserServer) -> None:
     for name in ("/nominal", "/nominal/links", "/nominal/frames", "/nominal/tcp"):
         assert get(name) is not None, name
     p_m = T[:, :3, 3] / 1000.0
-    links = get("/nominal/links").points
-    # consecutive origins, coincident ones (a = d = 0) dropped, end to end from base to TCP
-    np.testing.assert_allclose(links[0, 0], p_m[0], **F32)
-    np.testing.assert_allclose(links[-1, 1], p_m[-1], **F32)
-    np.testing.assert_allclose(links[1:, 0], links[:-1, 1], **F32)
-    assert np.all(np.linalg.norm(links[:, 1] - links[:, 0], axis=1) > 1e-6)
-    np.testing.assert_array_equal(get("/nominal/links").colors, NOMINAL_COLOR)
+    # the links' cylinders: their geometry is checked in test_links_are_cylinders_between_the_joint_origins
+    assert tuple(get("/nominal/links").color) == NOMINAL_COLOR
     axes = get("/nominal/frames")
     np.testing.assert_allclose(axes.batched_positions, p_m[:-1], **F32)
     np.testing.assert_allclose(Rotation.from_quat(axes.batched_wxyzs, scalar_first=True).as_matrix(),
@@ -266,10 +271,48 @@ def _models(client: TestClient, run_id: int) -> tuple[robocal.Robot, robocal.Rob
     return nominal, robot_from_dict(run["result"]["calibrated_robot_file"]), run["result"]
 
 
-def _node(viewer: ViewerHandle, name: str):
-    handle = viewer.server.scene.get_handle_by_name(name)
+def _node(view: ClientView, name: str):
+    handle = view.target.scene.get_handle_by_name(name)
     assert handle is not None, f"no scene node {name}"
     return handle
+
+
+def _camera_message() -> bytes:
+    """What viser's client sends first: its camera (viser counts a client connected after it)."""
+    msg = ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(2.0, -2.0, 1.5), fov=1.0, near=0.01, far=100.0,
+                              image_height=600, image_width=800, look_at=(0.0, 0.0, 0.5), up_direction=(0.0, 0.0, 1.0))
+    return msgspec.msgpack.encode(msg.as_serializable_dict())
+
+
+@contextlib.contextmanager
+def _tabs(viewer: ViewerHandle, n: int) -> Iterator[list[ClientView]]:
+    """`n` browser tabs as viser sees them: websockets that sent their camera; their views."""
+    before = set(viewer.views)
+    sockets = [_ws(viewer.port, max_queue=None) for _ in range(n)]
+    try:
+        for ws in sockets:
+            ws.send(_camera_message())
+        deadline = time.monotonic() + 20
+        while len(set(viewer.views) - before) < n:
+            assert time.monotonic() < deadline, f"expected {n} new views, got {set(viewer.views) - before}"
+            time.sleep(0.05)
+        viewer.wait_idle()
+        views = viewer.views
+        yield [views[k] for k in sorted(set(views) - before)]
+    finally:
+        for ws in sockets:
+            ws.close()
+
+
+def _reach(nominal: robocal.Robot, measured_mm: np.ndarray) -> float:
+    base = link_frames(nominal, np.zeros(nominal.n_joints))[0, :3, 3]
+    return float(np.linalg.norm(measured_mm - base, axis=1).max())
+
+
+def _one_two_five(x: float) -> float:
+    """Independent of scene.nice_step: the candidates 1, 2, 5 × 10^k nearest to x on a log scale."""
+    candidates = [m * 10.0 ** k for k in range(-4, 8) for m in (1, 2, 5)]
+    return min(candidates, key=lambda c: abs(math.log(c / x)))
 
 
 def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, runs: dict[str, int]) -> None:
@@ -278,88 +321,190 @@ def test_viewer_shows_both_arms_at_the_same_joints(viewer_client: TestClient, ru
     labels = viewer.refresh_runs()
     assert sorted(labels.values()) == sorted([runs["full"], runs["frames"]])   # finished runs only
     assert next(iter(labels.values())) == max(runs["full"], runs["frames"])   # newest first
-
     view = viewer.select_run(runs["full"])
     nominal, calibrated, result = _models(viewer_client, runs["full"])
     np.testing.assert_array_equal(view.calibrated.params, calibrated.params)
     assert not np.array_equal(calibrated.params, nominal.params)
-    assert viewer.gui.run.value in labels and labels[viewer.gui.run.value] == runs["full"]
-    assert len(viewer.gui.joints) == nominal.n_joints
-    for slider, (lo, hi) in zip(viewer.gui.joints, nominal.joint_limits, strict=True):     # limits in degrees
-        assert slider.min == pytest.approx(math.degrees(lo)) and slider.max == pytest.approx(math.degrees(hi))
 
-    def check_arms(q: np.ndarray) -> None:
-        np.testing.assert_allclose(viewer.joints, q, rtol=0, atol=1e-12)
-        for root, robot in (("/nominal", nominal), ("/calibrated", calibrated)):
-            want = tcp_position(robot, q) / 1000.0
-            np.testing.assert_allclose(_node(viewer, f"{root}/tcp").position, want, rtol=0, atol=1e-9)
-            frames = link_frames(robot, q)
-            np.testing.assert_allclose(_node(viewer, f"{root}/frames").batched_positions,
-                                       frames[:-1, :3, 3] / 1000.0, **F32)
-            np.testing.assert_allclose(_node(viewer, f"{root}/links").points[-1, 1], want, **F32)
-        gap = np.linalg.norm(_node(viewer, "/calibrated/tcp").position - _node(viewer, "/nominal/tcp").position)
-        assert 1e-6 < gap < 0.05   # two different arms, a calibration apart (m)
+    with _tabs(viewer, 1) as (tab,):
+        assert tab.run is not None and tab.run.run_id == runs["full"]   # a new tab opens on the selected run
+        assert tab.gui.run.value in labels and labels[tab.gui.run.value] == runs["full"]
+        assert len(tab.gui.joints) == nominal.n_joints
+        for slider, (lo, hi) in zip(tab.gui.joints, nominal.joint_limits, strict=True):     # limits in degrees
+            assert slider.min == pytest.approx(math.degrees(lo)) and slider.max == pytest.approx(math.degrees(hi))
 
-    check_arms(np.zeros(nominal.n_joints))
-    q = np.radians([20.0, 35.0, -15.0, 50.0, -40.0, 70.0])
-    viewer.set_joints(q)
-    check_arms(q)
-    # the GUI path: a slider moves both arms
-    viewer.gui.joints[1].value = 10.0
-    viewer.wait_idle()
-    q[1] = math.radians(10.0)
-    check_arms(q)
-    # a validation pose from the pose dropdown puts both arms there
-    viewer.gui.pose.value = "V3"
-    viewer.wait_idle()
-    check_arms(view.q[view.pose_ids.index("V3")])
-    with pytest.raises(ValueError, match="expected 6 finite joint values"):
-        viewer.set_joints([0.0, 0.0])
-    # "Arm difference ×" moves the calibrated arm k times as far from the nominal one
-    viewer.gui.arm_exaggeration.value = 20.0
-    viewer.wait_idle()
-    p_nom, p_cal = (tcp_position(r, viewer.joints) / 1000.0 for r in (nominal, calibrated))
-    np.testing.assert_allclose(_node(viewer, "/calibrated/tcp").position, p_nom + 20.0 * (p_cal - p_nom),
-                               rtol=0, atol=1e-9)
-    np.testing.assert_allclose(_node(viewer, "/nominal/tcp").position, p_nom, rtol=0, atol=1e-9)
-    viewer.gui.arm_exaggeration.value = 1.0
-    viewer.wait_idle()
-    check_arms(view.q[view.pose_ids.index("V3")])
+        def check_arms(q: np.ndarray, arm_k: float = 1.0) -> None:
+            np.testing.assert_allclose(tab.joints, q, rtol=0, atol=1e-12)
+            p_nom, p_cal = (tcp_position(r, q) / 1000.0 for r in (nominal, calibrated))
+            np.testing.assert_allclose(_node(tab, "/nominal/tcp").position, p_nom, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(_node(tab, "/calibrated/tcp").position, p_nom + arm_k * (p_cal - p_nom),
+                                       rtol=0, atol=1e-9)
+            frames = link_frames(nominal, q)
+            np.testing.assert_allclose(_node(tab, "/nominal/frames").batched_positions, frames[:-1, :3, 3] / 1000.0,
+                                       **F32)
+            np.testing.assert_allclose(_node(tab, "/nominal/joints").batched_positions, frames[:-1, :3, 3] / 1000.0,
+                                       **F32)
+            gap = np.linalg.norm(p_cal - p_nom)
+            assert 1e-6 < gap < 0.05   # two different arms, a calibration apart (m)
 
-    # validation points and error vectors (measured − prediction) × exaggeration
-    assert view.pose_ids == tuple(result["validation"]["pose_ids"])
-    measured = _node(viewer, "/measured/points").points
-    np.testing.assert_allclose(measured, view.measured_mm / 1000.0, **F32)
-    np.testing.assert_allclose(view.measured_mm - view.calibrated_mm, result["validation"]["errors_after_mm"],
-                               rtol=0, atol=1e-9)
-    np.testing.assert_allclose(view.measured_mm - view.nominal_mm, result["validation"]["errors_before_mm"],
-                               rtol=0, atol=1e-9)
-    viewer.gui.exaggeration.value = 250.0
-    viewer.wait_idle()
-    for root, pred, errors in (("/residuals/calibrated", view.calibrated_mm, result["validation"]["errors_after_mm"]),
-                               ("/residuals/nominal", view.nominal_mm, result["validation"]["errors_before_mm"])):
-        seg = _node(viewer, f"{root}/segments").points
-        np.testing.assert_allclose(seg[:, 0], pred / 1000.0, **F32)
-        np.testing.assert_allclose(seg[:, 1], (pred + 250.0 * np.array(errors)) / 1000.0, **F32)
+        # the default pose: the validation pose with the largest calibrated error; the arm difference automatic
+        e_cal = view.measured_mm - view.calibrated_mm
+        worst = int(np.argmax(np.linalg.norm(e_cal, axis=1)))
+        assert tab.gui.pose.value == view.pose_ids[worst]
+        reach = _reach(nominal, view.measured_mm)
+        gaps = np.linalg.norm(view.calibrated_mm - view.nominal_mm, axis=1)
+        arm_k = float(tab.gui.arm_exaggeration.value)
+        assert arm_k == _one_two_five(0.04 * reach / np.median(gaps)) and arm_k > 1
+        check_arms(view.q[worst], arm_k)
+        tab.gui.arm_exaggeration.value = 1.0
+        viewer.wait_idle()
+        check_arms(view.q[worst])
 
-    # toggles hide a root (and its children)
-    viewer.gui.show_measured.value = False
-    viewer.gui.show_residuals_nominal.value = False
-    viewer.wait_idle()
-    assert _node(viewer, "/measured").visible is False and _node(viewer, "/residuals/nominal").visible is False
-    assert _node(viewer, "/residuals/calibrated").visible is True and _node(viewer, "/nominal").visible is True
+        tab.set_joints(np.zeros(nominal.n_joints))
+        check_arms(np.zeros(nominal.n_joints))
+        q = np.radians([20.0, 35.0, -15.0, 50.0, -40.0, 70.0])
+        tab.set_joints(q)
+        check_arms(q)
+        # the GUI path: a slider moves both arms
+        tab.gui.joints[1].value = 10.0
+        viewer.wait_idle()
+        q[1] = math.radians(10.0)
+        check_arms(q)
+        # a validation pose from the pose dropdown puts both arms there
+        tab.gui.pose.value = "V3"
+        viewer.wait_idle()
+        check_arms(view.q[view.pose_ids.index("V3")])
+        with pytest.raises(ValueError, match="expected 6 finite joint values"):
+            tab.set_joints([0.0, 0.0])
 
-    # the split run: its held-out poses of the identification campaign; the dropdown selects too
-    frames_label = next(lbl for lbl, rid in labels.items() if rid == runs["frames"])
-    viewer.gui.run.value = frames_label
-    viewer.wait_idle()
-    assert viewer.run is not None and viewer.run.run_id == runs["frames"]
-    _n2, c2, r2 = _models(viewer_client, runs["frames"])
-    assert viewer.run.pose_ids == tuple(r2["validation"]["pose_ids"]) and len(viewer.run.pose_ids) == 10
-    np.testing.assert_allclose(_node(viewer, "/calibrated/tcp").position, tcp_position(c2, viewer.joints) / 1000,
-                               rtol=0, atol=1e-9)
-    np.testing.assert_allclose(viewer.run.measured_mm - viewer.run.calibrated_mm, r2["validation"]["errors_after_mm"],
-                               rtol=0, atol=1e-9)
+        # validation points and error vectors (measured − prediction) × exaggeration
+        assert view.pose_ids == tuple(result["validation"]["pose_ids"])
+        np.testing.assert_allclose(_node(tab, "/measured/points").points, view.measured_mm / 1000.0, **F32)
+        np.testing.assert_allclose(e_cal, result["validation"]["errors_after_mm"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(view.measured_mm - view.nominal_mm, result["validation"]["errors_before_mm"],
+                                   rtol=0, atol=1e-9)
+        # the automatic exaggeration: the median calibrated error drawn 4 % of the reach, on 1-2-5
+        k_auto = float(tab.gui.exaggeration.value)
+        assert k_auto == _one_two_five(0.04 * reach / np.median(np.linalg.norm(e_cal, axis=1)))
+        drawn = k_auto * np.median(np.linalg.norm(e_cal, axis=1))
+        assert 0.04 * reach / 2.5 < drawn < 0.04 * reach * 2.5   # 1-2-5 rounding is within a factor 2.5
+        tab.gui.exaggeration.value = 250.0
+        viewer.wait_idle()
+        validation = result["validation"]
+        for root, pred, errors in (("/residuals/calibrated", view.calibrated_mm, validation["errors_after_mm"]),
+                                   ("/residuals/nominal", view.nominal_mm, validation["errors_before_mm"])):
+            seg = _node(tab, f"{root}/segments").points
+            np.testing.assert_allclose(seg[:, 0], pred / 1000.0, **F32)
+            np.testing.assert_allclose(seg[:, 1], (pred + 250.0 * np.array(errors)) / 1000.0, **F32)
+        assert tab.exaggeration_overridden
+        viewer.submit(tab._automatic).result(10)   # what a click on "Automatic error ×" queues
+        assert float(tab.gui.exaggeration.value) == k_auto and not tab.exaggeration_overridden
+        # colours of the calibrated errors grow with their size (viridis: the sum of R+G rises)
+        colors = _node(tab, "/residuals/calibrated/segments").colors[:, 0].astype(float)
+        order = np.argsort(np.linalg.norm(e_cal, axis=1))
+        brightness = colors[order, 0] * 0.3 + colors[order, 1] * 0.6 + colors[order, 2] * 0.1
+        assert np.all(np.diff(brightness) >= -1.0) and brightness[-1] > brightness[0] + 40
+        assert "mm" in tab.gui.scale.content and "median" in tab.gui.scale.content
+        bar = _node(tab, "/scale/bar").points
+        bar_m = np.linalg.norm(bar[0, 1] - bar[0, 0])
+        e_bar = _one_two_five(np.median(np.linalg.norm(e_cal, axis=1)))
+        np.testing.assert_allclose(bar_m, k_auto * e_bar / 1000.0, rtol=1e-5)
+
+        # toggles hide a root (and its children); the nominal errors start hidden
+        assert _node(tab, "/residuals/nominal").visible is False
+        tab.gui.show_measured.value = False
+        viewer.wait_idle()
+        assert _node(tab, "/measured").visible is False and _node(tab, "/residuals/calibrated").visible is True
+        assert _node(tab, "/nominal").visible is True
+
+        # the split run: its held-out poses of the identification campaign; the dropdown selects too
+        frames_label = next(lbl for lbl, rid in labels.items() if rid == runs["frames"])
+        tab.gui.run.value = frames_label
+        viewer.wait_idle()
+        assert tab.run is not None and tab.run.run_id == runs["frames"]
+        assert viewer.run is not None and viewer.run.run_id == runs["full"]   # this tab's choice only
+        _n2, c2, r2 = _models(viewer_client, runs["frames"])
+        assert tab.run.pose_ids == tuple(r2["validation"]["pose_ids"]) and len(tab.run.pose_ids) == 10
+        tab.gui.arm_exaggeration.value = 1.0
+        viewer.wait_idle()
+        np.testing.assert_allclose(_node(tab, "/calibrated/tcp").position, tcp_position(c2, tab.joints) / 1000,
+                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tab.run.measured_mm - tab.run.calibrated_mm, r2["validation"]["errors_after_mm"],
+                                   rtol=0, atol=1e-9)
+
+
+def test_each_tab_keeps_its_own_settings(viewer_client: TestClient, runs: dict[str, int]) -> None:
+    viewer: ViewerHandle = viewer_client.app.state.viewer
+    viewer.select_run(runs["full"])
+    with _tabs(viewer, 2) as (a, b):
+        assert a.target is not b.target and a.gui.exaggeration is not b.gui.exaggeration
+        k = float(b.gui.exaggeration.value)
+        a.gui.exaggeration.value = 3.0
+        a.gui.show_nominal.value = False
+        other = a.run.pose_ids[(worst_pose(a.run) + 1) % len(a.run.pose_ids)]
+        a.gui.pose.value = other
+        viewer.wait_idle()
+        assert float(b.gui.exaggeration.value) == k and b.gui.show_nominal.value is True
+        assert a.gui.pose.value == other and b.gui.pose.value == b.run.pose_ids[worst_pose(b.run)] != other
+        seg_a, seg_b = (_node(t, "/residuals/calibrated/segments").points for t in (a, b))
+        e = a.run.measured_mm - a.run.calibrated_mm
+        np.testing.assert_allclose(seg_a[:, 1] - seg_a[:, 0], 3.0 * e / 1000.0, **F32)
+        np.testing.assert_allclose(seg_b[:, 1] - seg_b[:, 0], k * e / 1000.0, rtol=1e-5, atol=2e-6)
+        assert _node(a, "/nominal").visible is False and _node(b, "/nominal").visible is True
+        # the server-wide scene holds no arm: it is all per tab
+        assert viewer.server.scene.get_handle_by_name("/nominal/links") is None
+        # the API's selection reaches every tab, and each keeps its own override
+        viewer.select_run(runs["frames"])
+        assert a.run.run_id == b.run.run_id == runs["frames"]
+        assert float(a.gui.exaggeration.value) == 3.0 and a.exaggeration_overridden
+
+
+def test_links_are_cylinders_between_the_joint_origins(server: viser.ViserServer) -> None:
+    robot = robocal.load_robot("rs010n").with_frames(tool={"z": 100.0})
+    q = np.radians([5.0, 30.0, -20.0, 10.0, 45.0, -30.0])
+    T = link_frames(robot, q)                     # mm
+    p_m = T[:, :3, 3] / 1000.0
+    scene = ArmScene(server, link_radius_m=0.02)
+    scene.show_arm("/nominal", T, NOMINAL_COLOR)
+    links = server.scene.get_handle_by_name("/nominal/links")
+    v = np.asarray(links.vertices, dtype=float)
+    per = 2 * 16 + 2
+    # the expected segments: consecutive origins that do not coincide, end to end from base to TCP
+    seg = [(a, b) for a, b in itertools.pairwise(p_m) if np.linalg.norm(b - a) > 1e-9]
+    assert v.shape == (len(seg) * per, 3)
+    for i, (a, b) in enumerate(seg):
+        chunk = v[i * per:(i + 1) * per]
+        np.testing.assert_allclose(chunk[-2:], [a, b], **F32)              # cap centres at the two origins
+        axis = (b - a) / np.linalg.norm(b - a)
+        rim = chunk[:-2]
+        t = (rim - a) @ axis
+        radial = np.linalg.norm((rim - a) - np.outer(t, axis), axis=1)
+        np.testing.assert_allclose(radial, 0.02, rtol=0, atol=2e-6)      # on a cylinder of the radius
+        np.testing.assert_allclose(np.sort(np.unique(np.round(t, 5))), [0.0, np.linalg.norm(b - a)], atol=2e-5)
+    faces = np.asarray(links.faces)
+    assert faces.max() == len(v) - 1 and faces.shape == (len(seg) * 4 * 16, 3)
+    np.testing.assert_allclose(server.scene.get_handle_by_name("/nominal/joints").batched_positions, p_m[:-1], **F32)
+
+
+def test_error_colours_and_the_1_2_5_rule() -> None:
+    m = np.linspace(0.0, 0.5, 50)
+    c = error_colors(m, 0.5).astype(float)
+    # viridis: luminance rises monotonically from dark purple to yellow-green
+    lum = 0.2126 * c[:, 0] + 0.7152 * c[:, 1] + 0.0722 * c[:, 2]
+    assert np.all(np.diff(lum) > 0)
+    np.testing.assert_array_equal(error_colors(np.array([0.0, 9.0]), 0.5), [VIRIDIS[0], error_colors([0.5], 0.5)[0]])
+    for x in (0.013, 0.9, 1.4, 3.3, 7.5, 450.0, 2.2e4):
+        assert nice_step(x) == pytest.approx(_one_two_five(x))
+    assert color_top_mm(np.array([0.31, 0.05])) == 0.5 and color_top_mm(np.array([2.0])) == 2.0
+    rng = np.random.default_rng(1)
+    e = rng.normal(0.0, 0.08, (25, 3))
+    median = np.median(np.linalg.norm(e, axis=1))
+    assert auto_exaggeration(e, 1500.0) == pytest.approx(_one_two_five(0.04 * 1500.0 / median))
+    assert auto_exaggeration(np.zeros((3, 3)), 1500.0) == 1.0
+    with pytest.raises(ValueError, match="finite value > 0"):
+        nice_step(0.0)
+    with pytest.raises(ValueError, match="colour scale top > 0"):
+        error_colors(m, 0.0)
 
 
 def test_api_viewer_selects_the_run_and_serves_the_client(viewer_client: TestClient, runs: dict[str, int]) -> None:
@@ -416,7 +561,7 @@ def test_viewer_takes_the_next_port_and_reports_it(tmp_path: Path) -> None:
             viewer = c.app.state.viewer
             assert viewer is not None and viewer.port != port
             viewer.wait_idle()
-            assert viewer.run is None and viewer.gui.run.value == viewer_server.NO_RUNS   # empty database
+            assert viewer.run is None and not viewer.views   # empty database
             assert c.get("/api/viewer").json()["url"] == f"http://127.0.0.1:{viewer.port}/"
     finally:
         busy.close()
@@ -479,7 +624,7 @@ def test_markdown_escaping_shows_text_and_never_markup() -> None:
     assert _MARKDOWN.render(md).startswith("<p><strong>Run #7</strong>")
     assert assert_inert(md) == f"Run #7 · {IFRAME} · 0.123 mm\n"
     assert assert_inert(Markdown("{}").format(Markdown("*ours*"))) == "ours\n"
-    assert assert_inert(viewer_gui.LEGEND).startswith("■ nominal model")   # its colour spans are ours
+    assert assert_inert(viewer_gui.LEGEND).startswith("■ calibrated arm")   # its colour spans are ours
 
 
 def test_viewer_shows_hostile_names_as_text(viewer_client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -489,24 +634,31 @@ def test_viewer_shows_hostile_names_as_text(viewer_client: TestClient, monkeypat
     labels = viewer.refresh_runs()
     view = viewer.select_run(runs["full"])
     assert view.nominal.name == IFRAME and set(view.pose_ids) == set(poses)   # the payloads did reach the viewer
-    shown = assert_inert(viewer.gui.info.content)
+    with _tabs(viewer, 1) as (tab,):
+        _hostile_names_in_a_tab(viewer, tab, view, labels, runs, monkeypatch)
+
+
+def _hostile_names_in_a_tab(viewer, tab, view, labels, runs, monkeypatch) -> None:
+    shown = assert_inert(tab.gui.info.content)
     assert f"Run #{runs['full']}" in shown and IFRAME in shown                # as text, as named
-    texts = [*viewer.gui.run.options, viewer.gui.run.value, *viewer.gui.pose.options, *labels]
+    texts = [*tab.gui.run.options, tab.gui.run.value, *tab.gui.pose.options, *labels]
     assert not [t for t in texts if set(t) & set("<>")], texts
-    assert any("‹iframe srcdoc=" in t for t in viewer.gui.run.options)
+    assert any("‹iframe srcdoc=" in t for t in tab.gui.run.options)
+    assert IFRAME not in tab.gui.scale.content and IMG not in tab.gui.scale.content   # numbers only
+    assert_inert(tab.gui.pose_info.content)
     # a pose chosen by the name the dropdown shows still puts both arms there
-    viewer.gui.pose.value = to_plain(IMG)
+    tab.gui.pose.value = to_plain(IMG)
     viewer.wait_idle()
-    np.testing.assert_allclose(viewer.joints, view.q[view.pose_ids.index(IMG)], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tab.joints, view.q[view.pose_ids.index(IMG)], rtol=0, atol=1e-12)
 
     # an error message quoting user text goes through the same root
     def broken(_session, run_id: int):
         raise ValueError(f"run {run_id}: robot {IFRAME} has {JS_LINK}")
 
     monkeypatch.setattr(viewer_server, "load_run_view", broken)
-    viewer.gui.run.value = next(lbl for lbl, rid in labels.items() if rid == runs["frames"])
+    tab.gui.run.value = next(lbl for lbl, rid in labels.items() if rid == runs["frames"])
     viewer.wait_idle()
-    shown = assert_inert(viewer.gui.info.content)
+    shown = assert_inert(tab.gui.info.content)
     assert "could not be shown" in shown and IFRAME in shown and JS_LINK in shown
 
 

@@ -136,11 +136,13 @@ def wait_for_histograms(page) -> None:
 
 
 def plotted_histograms(page) -> dict[str, list[dict]]:
-    """Each histogram div's bar traces as Plotly holds them, and the bars its SVG draws."""
+    """Each histogram div's bar traces as Plotly holds them (`name`: the series key the page
+    keeps in `meta[0]`, "before" or the run id; the trace's own name is its label), and the
+    bars its SVG draws."""
     return page.evaluate("""keys => Object.fromEntries(keys.map(k => {
         const el = document.getElementById('hist-' + k);
         const drawn = Array.from(el.querySelectorAll('g.trace.bars')).map(g => g.querySelectorAll('g.point').length);
-        return [k, el.data.map((t, i) => ({type: t.type, name: t.name, x: Array.from(t.x), y: Array.from(t.y),
+        return [k, el.data.map((t, i) => ({type: t.type, name: t.meta[0], x: Array.from(t.x), y: Array.from(t.y),
                                           width: Array.from(t.width), drawn: drawn[i]}))];
     }))""", list(HIST_KEYS))
 
@@ -250,26 +252,24 @@ def canvas_pixels(frame) -> np.ndarray:
 
 
 def pixel_stats(rgb: np.ndarray) -> dict[str, float]:
-    from robocal_workbench.backend.viewer.scene import CALIBRATED_COLOR, MEASURED_COLOR, NOMINAL_COLOR
+    """What the canvas shows: the calibrated arm's orange (its hue, lit or shaded) and the error
+    colormap's hues, besides how varied the picture is (a blank canvas has one colour)."""
+    from tests.browser.test_viewer_page import colormap_pixels, orange_pixels
 
     flat = rgb.reshape(-1, 3).astype(int)
-
-    def near(c):
-        return int((np.abs(flat - np.array(c)).max(axis=1) <= 40).sum())
-
     return {"std": float(flat.std()), "colours": len(np.unique(flat @ np.array([65536, 256, 1]))),
-            "calibrated": near(CALIBRATED_COLOR), "measured": near(MEASURED_COLOR), "nominal": near(NOMINAL_COLOR),
-            "pixels": flat.shape[0]}
+            "calibrated": orange_pixels(rgb), "errors": colormap_pixels(rgb), "pixels": flat.shape[0]}
 
 
 def wait_for_scene(frame, timeout: float = 45.0) -> dict[str, float]:
-    """Screenshot the canvas until the run's scene shows (orange and green pixels), or fail."""
+    """Screenshot the canvas until the run's scene shows (the orange arm and coloured error
+    vectors), or fail."""
     deadline = time.monotonic() + timeout
     frame.wait_for_selector("canvas", state="visible", timeout=int(timeout * 1000))
     while True:
         stats = pixel_stats(canvas_pixels(frame))
-        # a blank canvas has std 0 and one colour; the grid alone is grey: no orange, no green
-        if stats["std"] > 8 and stats["colours"] > 64 and stats["calibrated"] >= 30 and stats["measured"] >= 30:
+        # a blank canvas has std 0 and one colour; the grid alone is grey: no orange, no colormap hue
+        if stats["std"] > 8 and stats["colours"] > 64 and stats["calibrated"] >= 30 and stats["errors"] >= 30:
             return stats
         if time.monotonic() > deadline:
             raise AssertionError(f"the viser canvas shows no run after {timeout} s: {stats}")
