@@ -62,8 +62,9 @@ from robocal_workbench.backend.viewer.scene import (
     to_scene_m,
     wxyz_from_matrix,
 )
-from robocal_workbench.backend.viewer.server import ClientView, ViewerHandle, worst_pose
+from robocal_workbench.backend.viewer.server import ViewerHandle
 from robocal_workbench.backend.viewer.start import start_viewer
+from robocal_workbench.backend.viewer.tab import ClientView, worst_pose
 from robocal_workbench.backend.viewer.text import Markdown, to_markdown, to_plain
 from robocal_workbench.backend.worker import queue
 from robocal_workbench.backend.worker.tasks import JobContext
