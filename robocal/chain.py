@@ -6,7 +6,10 @@ they act in. Motion k has the value
 
     v_k = c_k + p[param_k] (if driven by a parameter) + q[joint_k] (if driven by a joint)
 
-so FK and the identification Jacobian are written once, here, for every model.
+so FK and the Jacobians are written once for every model, in two kernels over this one
+description: `propagate` here keeps every motion's world axis and origin (link frames, the
+joint Jacobian of IK); `robocal.tcp_kernel` keeps only the TCP and the asked-for motions
+(forward kinematics, the identification Jacobian, the solver's normal equations).
 
 Jacobian (DESIGN.md, "the one kernel"). Let frame k be the cumulative transform before
 motion k, `u_k` its moving axis in world coordinates and `o_k` its origin. A small change
@@ -17,7 +20,7 @@ dv of motion k moves the end frame by
 
 (seed 002 Eqs. 8–13 are this, written out for one MDH link). A parameter's column is the sum
 over the motions it drives; a joint's column (the geometric Jacobian) likewise.
-All arrays are batched over poses; the only Python loop is over the K motions of the chain.
+All arrays are batched over poses; the only Python loop is over the runs of the chain.
 """
 
 from __future__ import annotations
@@ -77,10 +80,8 @@ class Chain:
     n_params: int
     n_joints: int
     frame_ends: tuple[int, ...] = ()
-    # derived in __post_init__: motion × parameter and motion × joint incidence matrices, and
-    # the motion each parameter drives when every parameter drives exactly one (else None)
+    # derived in __post_init__: motion × parameter and motion × joint incidence matrices
     _param_incidence: FloatArray = field(init=False, repr=False)
-    _motion_of_param: IntArray | None = field(init=False, repr=False)
     _joint_incidence: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -102,11 +103,6 @@ class Chain:
         incidence[np.nonzero(driven)[0], arrays["param"][driven]] = 1.0
         incidence.setflags(write=False)
         object.__setattr__(self, "_param_incidence", incidence)
-        # when every parameter drives exactly one motion (all built-in models), a parameter's
-        # column is that motion's column: a gather instead of a product with the incidence
-        counts = incidence.sum(axis=0)
-        motion_of_param = np.argmax(incidence, axis=0) if (counts == 1).all() else None
-        object.__setattr__(self, "_motion_of_param", motion_of_param)
         joint_incidence = np.zeros((K, self.n_joints))
         jd = arrays["joint"] >= 0
         joint_incidence[np.nonzero(jd)[0], arrays["joint"][jd]] = 1.0
@@ -286,17 +282,6 @@ def motion_jacobian(chain: Chain, state: ChainState, rows: int = 6,
     return _motion_jacobian(chain.motion < 3, state, rows)
 
 
-def param_jacobian(chain: Chain, state: ChainState, rows: int = 6,
-                   params: ArrayLike | None = None) -> FloatArray:
-    """d(pose)/d(parameters) `(N, rows, len(params))` for the given parameter indices (all by default)."""
-    cols: IntArray = np.arange(chain.n_params) if params is None else np.asarray(params, dtype=int)
-    mop = chain._motion_of_param
-    if mop is not None:
-        return motion_jacobian(chain, state, rows, mop[cols])
-    J: FloatArray = motion_jacobian(chain, state, rows) @ chain._param_incidence[:, cols]
-    return J
-
-
 def _motion_jacobian(rot: BoolArray, state: ChainState, rows: int) -> FloatArray:
     u = state.axis[:, :, rot]
     r = state.T[:, :3, 3, None] - state.origin[:, :, rot]
@@ -310,29 +295,6 @@ def _motion_jacobian(rot: BoolArray, state: ChainState, rows: int) -> FloatArray
     if rows == 6:
         out[:, 3:, rot] = u
     return out
-
-
-def chain_forward_kinematics(chain: Chain, params: ArrayLike, q: ArrayLike) -> FloatArray:
-    """End transforms `T_world_tcp`: q `(..., n_joints)` -> `(..., 4, 4)` mm."""
-    params, qf, batch = _check_inputs(chain, params, q)
-    return propagate(chain, params, qf, with_frames=False).T.reshape(batch + (4, 4))
-
-
-def chain_identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """FK and d(pose)/d(params) for every parameter at once.
-
-    Args:
-        params: (n_params,) mm / rad.
-        q: (..., n_joints).
-
-    Returns:
-        (T, J): T `(..., 4, 4)`; J `(..., 6, n_params)` with position rows (mm per unit) then
-        world-frame orientation rows (rad per unit).
-    """
-    params, qf, batch = _check_inputs(chain, params, q)
-    state = propagate(chain, params, qf, with_frames=False)
-    J = param_jacobian(chain, state)
-    return state.T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n_params))
 
 
 def chain_joint_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike) -> tuple[FloatArray, FloatArray]:

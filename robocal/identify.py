@@ -6,11 +6,17 @@ Steps: (1) register the instrument frame to the base (Kabsch) and solve the fram
 every pose — the frames-only identification, which is both the warm start and the
 "registered" model (nominal kinematics, frames fitted) a report compares against; (2)
 identifiability at that start (scaled SVD, greedy choice of the fitted set;
-redundant/unobservable parameters stay fixed); (3) LM through
-`scipy.optimize.least_squares` with the analytic Jacobian; (4) identifiability again at
-the estimate — a parameter that became (weakly) observable only because the estimate moved
+redundant/unobservable parameters stay fixed); (3) Levenberg–Marquardt with the analytic
+Jacobian: robocal's own on the normal equations (`robocal.lm`, one kernel pass per step) for
+the plain least-squares loss, `scipy.optimize.least_squares` (TRF) for the robust losses and
+for finite differences; (4) identifiability again at the estimate, from the normal matrix the
+last step left — a parameter that became (weakly) observable only because the estimate moved
 is not allowed to wander: if the fitted set lost rank there, the weak ones are fixed and the
-solve repeated; (5) σ from s²·(JᵀJ)⁻¹ with s² = 2·cost/(M − P_fit).
+solve repeated; (5) σ from s²·(JᵀJ)⁻¹ with s² = 2·cost/(M − P_fit), the same normal matrix.
+
+The checks before the solve (joint count and limits, the units check on the point spread),
+the base registration and the lever length share one TCP-only forward kinematics of the
+nominal model in the arm's root frame (`robocal.registration.root_points`).
 """
 
 from __future__ import annotations
@@ -23,13 +29,14 @@ import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
 from .geometry import wrap_angle
-from .measure.checks import check_campaign, declared_noise
+from .lm import NormalEquations, levenberg_marquardt
+from .measure.checks import check_joints, check_spread, declared_noise
 from .measure.sets import MeasurementSet
-from .observability import Identifiability, analyze
-from .registration import lever_length, register_base
+from .observability import Identifiability, analyze, analyze_normal
+from .registration import lever_length, register_base, root_points
 from .residuals import Residuals
 from .robot import Convention, Robot
-from .typing import FloatArray, IntArray
+from .typing import BoolArray, FloatArray, IntArray
 
 DEFAULT_ROTATION_WEIGHT = 1000.0  # mm per rad: 1 mrad of orientation counts as 1 mm at 1 m lever
 DEFAULT_NOISE_MM = 0.05           # residual σ assumed when the campaign does not declare one
@@ -50,6 +57,7 @@ class _SolveOptions(TypedDict):
     max_nfev: int | None
     callback: ProgressCallback | None
     history: list[float]
+    solver: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,9 +152,16 @@ def identification_order(robot: Robot, selected: Sequence[str]) -> list[int]:
 
 def _solve(problem: Residuals, x_full: FloatArray, fit_idx: IntArray, scale: FloatArray, *,
            loss: str, f_scale: float, max_nfev: int | None, callback: ProgressCallback | None,
-           progress: tuple[float, float], history: list[float], tol: float = 1e-10
-           ) -> tuple[FloatArray, OptimizeResult]:
-    """LM (or TRF for robust losses) on the fitted columns; returns (x_full, scipy result)."""
+           progress: tuple[float, float], history: list[float], tol: float = 1e-10,
+           solver: str = "auto", first: NormalEquations | None = None
+           ) -> tuple[FloatArray, OptimizeResult, NormalEquations]:
+    """LM on the fitted columns; returns (x_full, result, normal equations at the result).
+    `first`: the normal equations of the fitted columns at the start, if already known.
+
+    `solver`: "robocal" (`robocal.lm` on the normal equations), "minpack" (`least_squares`
+    LM, or TRF for a robust loss) or "auto" — robocal's for the plain loss with the analytic
+    Jacobian, else scipy's. Both stop on MINPACK's tests with the same tolerances.
+    """
     base = x_full.copy()
     n_iter = [0]
 
@@ -155,24 +170,38 @@ def _solve(problem: Residuals, x_full: FloatArray, fit_idx: IntArray, scale: Flo
         x[fit_idx] = z
         return x
 
+    def accepted(cost: float) -> None:
+        history.append(cost)
+        n_iter[0] += 1
+        if callback is not None:
+            lo, hi = progress
+            frac = lo + (hi - lo) * (1.0 - 1.0 / (1.0 + 0.3 * n_iter[0]))
+            if callback(frac, f"iteration {n_iter[0]}: cost {cost:.6g}") is False:
+                raise Cancelled("identification cancelled")
+
+    if solver == "auto":
+        solver = "robocal" if loss == "linear" and not problem.finite_differences else "minpack"
+    if solver == "robocal":
+        if loss != "linear":
+            raise ValueError(f"robocal's LM solves the plain least-squares loss, not {loss!r}")
+        res, ne = levenberg_marquardt(lambda z: problem.normal(expand(z), fit_idx), x_full[fit_idx],
+                                      scale[fit_idx], xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
+                                      on_accept=lambda z, ne: accepted(ne.cost), first=first)
+        return expand(res.x), res, ne
+
     def fun(z: FloatArray) -> FloatArray:
         return problem.residual(expand(z)).ravel()
 
     def jac(z: FloatArray) -> FloatArray:
         x = expand(z)
-        history.append(0.5 * float(np.sum(problem.residual(x) ** 2)))
-        n_iter[0] += 1
-        if callback is not None:
-            lo, hi = progress
-            frac = lo + (hi - lo) * (1.0 - 1.0 / (1.0 + 0.3 * n_iter[0]))
-            if callback(frac, f"iteration {n_iter[0]}: cost {history[-1]:.6g}") is False:
-                raise Cancelled("identification cancelled")
+        accepted(0.5 * float(np.sum(problem.residual(x) ** 2)))
         return problem.jacobian(x, fit_idx)
 
     method = "lm" if loss == "linear" else "trf"
     res = least_squares(fun, x_full[fit_idx], jac=jac, method=method, loss=loss, f_scale=f_scale,
                         x_scale=scale[fit_idx], max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
-    return expand(res.x), res
+    x = expand(res.x)
+    return x, res, problem.normal(x, fit_idx)
 
 
 def identify(
@@ -189,6 +218,7 @@ def identify(
     max_nfev: int | None = None,
     callback: ProgressCallback | None = None,
     finite_differences: bool = False,
+    solver: str = "auto",
 ) -> IdentificationResult:
     """Identify the selected parameters of `robot` from `data`.
 
@@ -207,12 +237,19 @@ def identify(
         callback: `callback(fraction, message)`; returning False cancels (raises `Cancelled`).
         finite_differences: use central differences instead of the analytic Jacobian
             (a check on custom chains, and the benchmark's baseline; ~P times slower).
+        solver: "auto" (robocal's LM on the normal equations for the plain loss with the
+            analytic Jacobian, else scipy's), "robocal" or "minpack" (`least_squares`: a
+            cross-check; both stop on MINPACK's tests with the same tolerances).
 
     Raises:
         ValueError: bad selection or joint count mismatch.
         Cancelled: the callback asked to stop.
     """
-    check_campaign(robot, data)
+    check_joints(robot, data)
+    # the nominal TCP in the arm's root frame: the units check (a spread, which no frame
+    # changes), the base registration and the lever length all read it
+    nominal_points = root_points(robot, data)
+    check_spread(robot, data, nominal_points)
     selected = select_parameters(robot, parameters)
     if start is not None and start.param_names != robot.param_names:
         raise ValueError("start robot must have the same structure as the nominal robot")
@@ -223,10 +260,13 @@ def identify(
         raise ValueError(f"noise_mm must be a positive number, got {noise_mm}")
     if rotation_weight is None:
         rotation_weight = declared_pos / declared_rot if declared_pos and declared_rot else DEFAULT_ROTATION_WEIGHT
+    if solver not in ("auto", "robocal", "minpack"):
+        raise ValueError(f"unknown solver {solver!r}: expected 'auto', 'robocal' or 'minpack'")
     problem = Residuals(robot, data, rotation_weight, finite_differences)
     history: list[float] = []
     warnings: list[str] = []
-    solve = _SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history)
+    solve = _SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history,
+                          solver=solver)
 
     if callback is not None and callback(0.0, "registering frames") is False:
         raise Cancelled("identification cancelled")
@@ -239,7 +279,7 @@ def identify(
         frame_warnings: list[str] = []
         registered = _fit(robot, problem, data, selected if only_frames else frames, robot.params.copy(), noise_mm,
                           solve, frame_warnings, register=warm_start,
-                          progress=(0.0, 0.95) if only_frames else (0.0, 0.2))
+                          progress=(0.0, 0.95) if only_frames else (0.0, 0.2), points=nominal_points)
         warnings += frame_warnings if only_frames else [f"frames-only fit: {w}" for w in frame_warnings]
     if only_frames:
         assert registered is not None
@@ -258,10 +298,11 @@ def identify(
         fit = _fit(robot, problem, data, selected, x, noise_mm, solve, warnings, register=False,
                    progress=(0.2, 0.95), L=L)
 
-    sigma = _sigma(problem, fit.x_solved, fit.fit_idx, fit.scale, robot.n_params)
+    sigma = _sigma(fit.normal, problem.n_poses * problem.rows, fit.fit_idx, fit.scale, robot.n_params)
     final_fit = tuple(robot.param_names[i] for i in fit.fit_idx)
     x = fit.x
-    pos = problem.state(x).T[:, :3, 3] - data.position
+    residuals, tcp = problem.evaluate(x)
+    pos = tcp - data.position
     if callback is not None:
         callback(1.0, "done")
     model = robot.with_params(x)
@@ -269,7 +310,7 @@ def identify(
         robot=model, nominal=robot, selected=selected, fitted=final_fit,
         fixed=tuple(n for n in selected if n not in set(final_fit)), sigma=sigma,
         identifiability=fit.info_start, at_estimate=fit.at_estimate, history=tuple(history),
-        residuals=problem.residual(x), rms_mm=float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))),
+        residuals=residuals, rms_mm=float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))),
         n_iterations=len(history), converged=bool(fit.solution is not None and fit.solution.status > 0),
         message=(fit.solution.message if fit.solution is not None else "nothing fitted"), warnings=tuple(warnings),
         registered=None if registered is None else (model if only_frames else robot.with_params(registered.x)),
@@ -280,7 +321,8 @@ def identify(
 class _Fit:
     """One identification of a parameter set: its analyses, the solution as solved
     (`x_solved`, a start point for a larger set) and with the fitted angles wrapped near
-    the nominal values (`x`, the answer), the fitted columns, L and the column scale."""
+    the nominal values (`x`, the answer), the fitted columns, L, the column scale and the
+    normal equations of the fitted columns at the solution (None when nothing was fitted)."""
 
     info_start: Identifiability
     at_estimate: Identifiability
@@ -290,23 +332,24 @@ class _Fit:
     fit_idx: IntArray
     L: float
     scale: FloatArray
+    normal: NormalEquations | None
 
 
 def _fit(robot: Robot, problem: Residuals, data: MeasurementSet, names: tuple[str, ...], x_start: FloatArray,
          noise_mm: float, solve: _SolveOptions, warnings: list[str], *, register: bool,
-         progress: tuple[float, float], L: float | None = None) -> _Fit:
+         progress: tuple[float, float], L: float | None = None, points: FloatArray | None = None) -> _Fit:
     """Identify `names` from `x_start`: the base registered first (Kabsch) when `register`
     and the set holds it, then `_choose_and_solve`; L from the registration, else given,
-    else the lever length at the start."""
+    else the lever length at the start. `points`: `root_points` at `x_start`, if known."""
     x = x_start
     if register and any(n.startswith("base.") for n in names) and robot.convention is not Convention.MCPC:
-        x, L = register_base(robot, data, x)
+        x, L = register_base(robot, data, x, points=points)
     elif L is None:
-        L = lever_length(robot, data, x)
+        L = lever_length(robot, data, x, points=points)
     is_angle = robot.is_angle()
     scale = np.where(is_angle, 1.0 / L, 1.0)
-    info_start, at_estimate, x, res = _choose_and_solve(robot, problem, names, x, scale, L, noise_mm, solve,
-                                                        warnings, progress)
+    info_start, at_estimate, x, res, ne = _choose_and_solve(robot, problem, names, x, scale, L, noise_mm, solve,
+                                                            warnings, progress)
     fit_idx = robot.indices(at_estimate.fitted) if res is not None else np.zeros(0, dtype=int)
     fit_angles = np.zeros(robot.n_params, dtype=bool)
     fit_angles[fit_idx] = True
@@ -314,17 +357,35 @@ def _fit(robot: Robot, problem: Residuals, data: MeasurementSet, names: tuple[st
     wrapped = x.copy()
     wrapped[fit_angles] = _wrap_near(x, robot.params)[fit_angles]
     return _Fit(info_start=info_start, at_estimate=at_estimate, x_solved=x, x=wrapped, solution=res,
-                fit_idx=fit_idx, L=L, scale=scale)
+                fit_idx=fit_idx, L=L, scale=scale, normal=ne)
+
+
+def _analysis(problem: Residuals, x: FloatArray, idx: IntArray, names: Sequence[str], is_angle: BoolArray,
+              order: Sequence[str], L: float, noise_mm: float, normal: NormalEquations | None = None
+              ) -> tuple[Identifiability, NormalEquations | None]:
+    """`analyze` of columns `idx` at `x`: from the normal matrix (given, or accumulated over
+    chunks) when the Jacobian is tall, from the Jacobian itself (its QR) when it is not.
+    Also returns the normal equations it used (None on the QR route)."""
+    priority = [list(names).index(n) for n in order if n in names]
+    M = problem.rows * problem.n_poses
+    if 4 * idx.size < M:
+        ne = normal or problem.normal(x, idx)
+        return analyze_normal(ne.H, M, names, is_angle[idx], n_poses=problem.n_poses, length_scale_mm=L,
+                              noise_mm=noise_mm, priority=priority), ne
+    return analyze(problem.jacobian(x, idx), names, is_angle[idx], n_poses=problem.n_poses, length_scale_mm=L,
+                   noise_mm=noise_mm, priority=priority), None
 
 
 def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...], x_start: FloatArray,
                       scale: FloatArray, L: float, noise_mm: float, solve: _SolveOptions, warnings: list[str],
                       progress: tuple[float, float] = (0.2, 0.95)
-                      ) -> tuple[Identifiability, Identifiability, FloatArray, OptimizeResult | None]:
+                      ) -> tuple[Identifiability, Identifiability, FloatArray, OptimizeResult | None,
+                                 NormalEquations | None]:
     """Identifiability at the start, LM on the identifiable set, identifiability at the
     estimate; parameters that lost observability there are fixed and the solve repeated.
 
-    Returns (analysis at the start, analysis at the estimate, x, scipy result or None).
+    Returns (analysis at the start, analysis at the estimate, x, solver result or None,
+    normal equations of the fitted columns at x or None).
     """
     is_angle = robot.is_angle()
     order = [selected[i] for i in identification_order(robot, selected)]
@@ -333,41 +394,47 @@ def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...
     for _ in range(3):
         cand = [n for n in selected if n not in fixed_extra]
         cand_idx = robot.indices(cand)
-        info = analyze(problem.jacobian(x_start, cand_idx), cand, is_angle[cand_idx], n_poses=problem.n_poses,
-                       length_scale_mm=L, noise_mm=noise_mm, priority=[cand.index(n) for n in order if n in cand])
+        info, ne_start = _analysis(problem, x_start, cand_idx, cand, is_angle, order, L, noise_mm)
         info_start = info_start or info
         fit_idx = robot.indices(info.fitted)
         if fit_idx.size == 0:
             warnings.append("no parameter is identifiable from these measurements")
-            return info_start, info, x_start.copy(), None
+            return info_start, info, x_start.copy(), None, None
         if problem.rows * problem.n_poses <= fit_idx.size:
             warnings.append(f"{problem.rows * problem.n_poses} equations for {fit_idx.size} parameters: nothing fitted")
-            return info_start, info, x_start.copy(), None
-        x, res = _solve(problem, x_start, fit_idx, scale, progress=progress, **solve)
-        fitted = list(info.fitted)
-        at_est = analyze(problem.jacobian(x, fit_idx), fitted, is_angle[fit_idx], n_poses=problem.n_poses,
-                         length_scale_mm=L, noise_mm=noise_mm, priority=[fitted.index(n) for n in order if n in fitted])
+            return info_start, info, x_start.copy(), None, None
+        # the start's normal equations, restricted to the fitted columns, are the solver's first
+        pos = {int(c): i for i, c in enumerate(cand_idx)}
+        first = None if ne_start is None else _restrict(ne_start, np.array([pos[int(f)] for f in fit_idx]))
+        x, res, ne = _solve(problem, x_start, fit_idx, scale, progress=progress, first=first, **solve)
+        # the last step's normal matrix is the one at the estimate: no new Jacobian for it
+        at_est, _ = _analysis(problem, x, fit_idx, list(info.fitted), is_angle, order, L, noise_mm, normal=ne)
         if not at_est.fixed:
-            return info_start, at_est, x, res
+            return info_start, at_est, x, res, ne
         warnings.append(f"at the estimate {list(at_est.fixed)} lost observability; fixed and re-solved")
         fixed_extra |= set(at_est.fixed)
     warnings.append("observability kept changing at the estimate; the last solve is reported")
     assert info_start is not None  # set by the first pass of the loop
-    return info_start, at_est, x, res
+    return info_start, at_est, x, res, ne
 
 
-def _sigma(problem: Residuals, x: FloatArray, fit_idx: IntArray, scale: FloatArray, n_params: int) -> FloatArray:
-    """(P,) standard deviations from s²·(JᵀJ)⁻¹ (0 where not fitted), mm / rad."""
+def _restrict(ne: NormalEquations, keep: IntArray) -> NormalEquations:
+    """The normal equations of a subset of the columns (positions `keep`)."""
+    return NormalEquations(cost=ne.cost, g=ne.g[keep], H=ne.H[np.ix_(keep, keep)])
+
+
+def _sigma(normal: NormalEquations | None, n_rows: int, fit_idx: IntArray, scale: FloatArray,
+           n_params: int) -> FloatArray:
+    """(P,) standard deviations from s²·(JᵀJ)⁻¹ (0 where not fitted), mm / rad, with JᵀJ and
+    the cost of the fitted columns at the solution."""
     sigma = np.zeros(n_params)
-    r = problem.residual(x)
-    M = r.size
-    if fit_idx.size and fit_idx.size < M:
+    if normal is not None and fit_idx.size and fit_idx.size < n_rows:
         # the fitted set is well conditioned by construction (every singular value above the
         # noise threshold), so the scaled normal matrix is safe to invert
-        Js = problem.jacobian(x, fit_idx) * scale[fit_idx]
-        s2 = float(np.sum(r**2)) / (M - fit_idx.size)
-        cov_s = np.linalg.pinv(Js.T @ Js, hermitian=True) * s2
-        sigma[fit_idx] = np.sqrt(np.clip(np.diag(cov_s), 0.0, None)) * scale[fit_idx]
+        s = scale[fit_idx]
+        s2 = 2.0 * normal.cost / (n_rows - fit_idx.size)
+        cov_s = np.linalg.pinv(normal.H * np.outer(s, s), hermitian=True) * s2
+        sigma[fit_idx] = np.sqrt(np.clip(np.diag(cov_s), 0.0, None)) * s
     return sigma
 
 

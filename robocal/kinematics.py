@@ -1,7 +1,9 @@
 """Robot-level kinematics: forward kinematics and Jacobians of a `Robot`.
 
-Thin wrappers over `robocal.chain` that check the joint count and default the
-parameter vector to the robot's own. Shapes: q `(..., n_joints)` rad/mm.
+Thin wrappers over the kernels that check the joint count and default the parameter
+vector to the robot's own: FK and the identification Jacobian from the TCP-only kernel
+(`robocal.tcp_kernel`), link frames and the joint Jacobian from `robocal.chain.propagate`.
+Shapes: q `(..., n_joints)` rad/mm.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import chain as _chain
+from . import tcp_kernel as _tcp
 from .robot import Robot
 from .typing import ArrayLike, FloatArray
 
@@ -35,7 +38,7 @@ def _p(robot: Robot, params: ArrayLike | None) -> FloatArray:
 
 def forward_kinematics(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
     """`T_world_tcp` for joint vectors q `(..., n)` -> `(..., 4, 4)` (mm)."""
-    return _chain.chain_forward_kinematics(robot.chain, _p(robot, params), _q(robot, q))
+    return _tcp.chain_forward_kinematics(robot.chain, _p(robot, params), _q(robot, q))
 
 
 def tcp_position(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) -> FloatArray:
@@ -46,7 +49,7 @@ def tcp_position(robot: Robot, q: ArrayLike, params: ArrayLike | None = None) ->
 def identification_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None
                             ) -> tuple[FloatArray, FloatArray]:
     """`(T (..., 4, 4), J (..., 6, P))`: TCP pose and its derivative w.r.t. every parameter."""
-    return _chain.chain_identification_jacobian(robot.chain, _p(robot, params), _q(robot, q))
+    return _tcp.chain_identification_jacobian(robot.chain, _p(robot, params), _q(robot, q))
 
 
 def joint_jacobian(robot: Robot, q: ArrayLike, params: ArrayLike | None = None

@@ -154,20 +154,25 @@ def column_scale(is_angle: BoolArray, length_scale_mm: float) -> FloatArray:
     return scale
 
 
-def _combination(R: FloatArray, fitted: list[int], col: int, names: Sequence[str],
-                 scale: FloatArray) -> Redundancy:
-    """Express column `col` through the fitted columns (least squares on the R factor)."""
+def _combinations(R: FloatArray, fitted: list[int], cols: list[int], names: Sequence[str],
+                  scale: FloatArray) -> tuple[Redundancy, ...]:
+    """Express each column of `cols` through the fitted columns (one least-squares solve on
+    the R factor with a right-hand side per column)."""
+    if not cols:
+        return ()
     if not fitted:
-        return Redundancy(names[col])
-    A = R[:, fitted]
-    beta, *_ = np.linalg.lstsq(A, R[:, col], rcond=None)
-    # back to unscaled units: J_c/s_c = Σ β_j J_j/s_j  ->  Δx_c acts like Σ (β_j s_j/s_c) Δx_j
-    coef = beta * scale[fitted] / scale[col]
-    weight = np.abs(beta)
-    keep = weight > 0.05 * max(weight.max(), 1e-300)
-    order = np.argsort(-weight[keep])
-    idx = np.array(fitted)[keep][order]
-    return Redundancy(names[col], tuple(names[i] for i in idx), tuple(float(c) for c in coef[keep][order]))
+        return tuple(Redundancy(names[c]) for c in cols)
+    betas, *_ = np.linalg.lstsq(R[:, fitted], R[:, cols], rcond=None)
+    out = []
+    for beta, col in zip(betas.T, cols, strict=True):
+        # back to unscaled units: J_c/s_c = Σ β_j J_j/s_j  ->  Δx_c acts like Σ (β_j s_j/s_c) Δx_j
+        coef = beta * scale[fitted] / scale[col]
+        weight = np.abs(beta)
+        keep = weight > 0.05 * max(weight.max(), 1e-300)
+        order = np.argsort(-weight[keep])
+        idx = np.array(fitted)[keep][order]
+        out.append(Redundancy(names[col], tuple(names[i] for i in idx), tuple(float(c) for c in coef[keep][order])))
+    return tuple(out)
 
 
 class _DistanceTest:
@@ -179,16 +184,19 @@ class _DistanceTest:
 
     def __init__(self, R: FloatArray) -> None:
         self.R = R
-        self.Q: FloatArray = np.zeros((R.shape[0], 0))
+        self.Q: FloatArray = np.zeros((R.shape[0], R.shape[1]))
+        self.k = 0
 
     def accept(self, fitted: list[int], c: int, threshold: float) -> bool:
         v = self.R[:, c].copy()
+        Q = self.Q[:, :self.k]
         for _ in range(2):
-            v -= self.Q @ (self.Q.T @ v)
-        dist = float(np.linalg.norm(v))
+            v -= Q @ (Q.T @ v)
+        dist = float(np.sqrt(v @ v))
         if dist <= threshold:
             return False
-        self.Q = np.column_stack([self.Q, v / dist])
+        self.Q[:, self.k] = v / dist
+        self.k += 1
         return True
 
 
@@ -219,6 +227,28 @@ def _greedy(test: _DistanceTest | _SvdTest, order: Sequence[int], col_norm: Floa
     return fitted, unobservable, redundant
 
 
+def _check_columns(P: int, names: Sequence[str], is_angle: ArrayLike, priority: Sequence[int] | None) -> BoolArray:
+    if P == 0:
+        raise ValueError("no parameters selected")
+    mask = np.asarray(is_angle, dtype=bool)
+    if len(names) != P or mask.shape != (P,):
+        raise ValueError(f"expected {P} names and is_angle flags for {P} columns, "
+                         f"got {len(names)} and {mask.shape}")
+    if priority is not None and sorted(priority) != list(range(P)):
+        raise ValueError(f"priority must be a permutation of 0..{P - 1}, got {list(priority)}")
+    return mask
+
+
+def _gram_factor(G: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(R, s, Vt) from the scaled Gram matrix G = JsᵀJs: R = √Λ·Vᵀ (P × P, ‖R x‖ = ‖Js x‖),
+    its singular values s (descending) and right singular vectors Vt — all from one eigh."""
+    lam, V = np.linalg.eigh(G)
+    s = np.sqrt(np.clip(lam, 0.0, None))[::-1]
+    Vt = V.T[::-1]
+    R: FloatArray = s[:, None] * Vt
+    return R, s, Vt
+
+
 def analyze(
     J: ArrayLike,
     names: Sequence[str],
@@ -244,47 +274,83 @@ def analyze(
     J = np.asarray(J, dtype=float)
     if J.ndim != 2:
         raise ValueError(f"expected J with shape (M, P), got {J.shape}")
-    P = J.shape[1]
-    if P == 0:
-        raise ValueError("no parameters selected")
-    is_angle = np.asarray(is_angle, dtype=bool)
-    if len(names) != P or is_angle.shape != (P,):
-        raise ValueError(f"expected {P} names and is_angle flags for {P} columns, "
-                         f"got {len(names)} and {is_angle.shape}")
-    if priority is not None and sorted(priority) != list(range(P)):
-        raise ValueError(f"priority must be a permutation of 0..{P - 1}, got {list(priority)}")
-    scale = column_scale(np.asarray(is_angle, bool), length_scale_mm)
+    M, P = J.shape
+    mask = _check_columns(P, names, is_angle, priority)
+    if M > 4 * P:
+        return analyze_normal(J.T @ J, M, names, mask, n_poses=n_poses, length_scale_mm=length_scale_mm,
+                              noise_mm=noise_mm, priority=priority, prior_mm=prior_mm)
+    scale = column_scale(mask, length_scale_mm)
     Js = J * scale
     # R of a QR of the scaled Jacobian has the same column geometry (||Js x|| = ||R x||) and is
-    # only P × P, so the greedy subset tests below cost microseconds even for 1000 poses.
-    if Js.shape[0] > 4 * P:
-        # Gram route: R = √Λ·Vᵀ from eigh(JsᵀJs) is P × P with ||R x|| = ||Js x||. It squares
-        # the condition number, which only matters below s_max·1e-8 — far under the noise
-        # threshold — and it is several times faster than a QR for thousands of rows.
-        lam, V = np.linalg.eigh(Js.T @ Js)
-        R = (np.sqrt(np.clip(lam, 0.0, None))[:, None] * V.T)[::-1]
-    elif Js.shape[0] >= P:
-        R = np.linalg.qr(Js, mode="r")
-    else:
-        R = Js
-    s_all = np.linalg.svd(R, compute_uv=False)
+    # only P × P, so the greedy subset tests below cost microseconds
+    R: FloatArray = np.linalg.qr(Js, mode="r") if M >= P else Js  # type: ignore[assignment]
+    _, s_all, Vt = np.linalg.svd(R, full_matrices=True)
+    return _analyze_factor(R, s_all, Vt, M, gram=False, names=names, scale=scale, n_poses=n_poses,
+                           length_scale_mm=length_scale_mm, noise_mm=noise_mm, priority=priority, prior_mm=prior_mm)
+
+
+def analyze_normal(
+    H: ArrayLike,
+    n_rows: int,
+    names: Sequence[str],
+    is_angle: ArrayLike,
+    *,
+    n_poses: int,
+    length_scale_mm: float,
+    noise_mm: float,
+    priority: Sequence[int] | None = None,
+    prior_mm: float = PRIOR_LENGTH_MM,
+) -> Identifiability:
+    """`analyze` from the normal matrix H = JᵀJ `(P, P)` of a Jacobian with `n_rows` rows (the
+    route `analyze` itself takes when M > 4P, for a solver that accumulates JᵀJ over chunks of
+    poses and never holds J).
+
+    The Gram route squares the condition number, which only matters below s_max·1e-8 — far
+    under the noise threshold — so the numerical threshold is raised to s_max·1e-7 here.
+    """
+    H = np.asarray(H, dtype=float)
+    P = H.shape[0]
+    if H.shape != (P, P):
+        raise ValueError(f"expected a square normal matrix, got {H.shape}")
+    mask = _check_columns(P, names, is_angle, priority)
+    scale = column_scale(mask, length_scale_mm)
+    R, s_all, Vt = _gram_factor(H * np.outer(scale, scale))
+    return _analyze_factor(R, s_all, Vt, int(n_rows), gram=True, names=names, scale=scale, n_poses=n_poses,
+                           length_scale_mm=length_scale_mm, noise_mm=noise_mm, priority=priority, prior_mm=prior_mm)
+
+
+def _analyze_factor(R: FloatArray, s_all: FloatArray, Vt: FloatArray, n_rows: int, *, gram: bool,
+                    names: Sequence[str], scale: FloatArray,
+                    n_poses: int, length_scale_mm: float, noise_mm: float, priority: Sequence[int] | None,
+                    prior_mm: float) -> Identifiability:
+    """The analysis on R (‖R x‖ = ‖Js x‖) of a scaled Jacobian with `n_rows` rows, given R's
+    singular values `s_all` (descending) and right singular vectors `Vt` (P × P)."""
+    P = R.shape[1]
     s_max = float(s_all[0]) if s_all.size else 0.0
-    numerical = s_max * max(max(J.shape) * np.finfo(float).eps * 10.0, 1e-7 if Js.shape[0] > 4 * P else 0.0)
+    numerical = s_max * max(max(n_rows, P) * np.finfo(float).eps * 10.0, 1e-7 if gram else 0.0)
     threshold = max(noise_mm / prior_mm, numerical)
     rank = int(np.sum(s_all > threshold))
-
     col_norm = np.linalg.norm(R, axis=0)
     order = list(range(P)) if priority is None else list(priority)
+    if s_all.size == P and s_all[-1] > threshold:
+        # every direction clears the threshold: each column's distance from the span of any
+        # others is at least s_min, so the greedy choice below would keep all of them
+        return Identifiability(
+            names=tuple(names), singular_values=s_all, rank=rank, threshold=float(threshold),
+            length_scale_mm=float(length_scale_mm), noise_mm=float(noise_mm), fitted=tuple(names), fixed=(),
+            unobservable=(), redundancies=(), null_space=(), indices=observability_indices(s_all, n_poses),
+            n_poses=n_poses)
     fitted, unobservable, redundant = _greedy(_DistanceTest(R), order, col_norm, threshold)
-    if fitted and np.linalg.svd(R[:, fitted], compute_uv=False)[-1] <= threshold:
+    s_fit = np.linalg.svd(R[:, fitted], compute_uv=False) if fitted else np.zeros(0)
+    if fitted and s_fit[-1] <= threshold:
         # many mildly dependent columns can pass one by one yet leave a weak direction:
         # fall back to testing the smallest singular value of every trial set
         fitted, unobservable, redundant = _greedy(_SvdTest(R), order, col_norm, threshold)
-    redundancies = tuple(_combination(R, fitted, c, names, scale) for c in redundant)
+        s_fit = np.linalg.svd(R[:, fitted], compute_uv=False) if fitted else np.zeros(0)
+    redundancies = _combinations(R, fitted, redundant, names, scale)
     # null-space directions of the full selection, for the report
-    _, s_full, Vt = np.linalg.svd(R, full_matrices=True)
     null_dirs = []
-    s_pad = np.concatenate([s_full, np.zeros(P - s_full.size)])
+    s_pad = np.concatenate([s_all, np.zeros(P - s_all.size)])
     for i in np.nonzero(s_pad <= threshold)[0]:
         v = Vt[i] * scale
         v = v / np.abs(v).max()
@@ -292,7 +358,6 @@ def analyze(
         cols = big[np.argsort(-np.abs(v[big]))].tolist()
         null_dirs.append(Redundancy(f"direction {i + 1} (s = {s_pad[i]:.3g})",
                                     tuple(names[j] for j in cols), tuple(float(v[j]) for j in cols)))
-    s_fit = np.linalg.svd(R[:, fitted], compute_uv=False) if fitted else np.zeros(0)
     return Identifiability(
         names=tuple(names),
         singular_values=s_all,

@@ -13,6 +13,7 @@ coordinates into TCP coordinates, 6 parameters each: `base.x … base.rz`, `tool
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
@@ -82,6 +83,23 @@ def _compile(convention: Convention, joint_types: tuple[str, ...], beta_joints: 
     return builder.build()
 
 
+@functools.lru_cache(maxsize=256)
+def _compile_cached(convention: Convention, joint_types: tuple[str, ...], beta_joints: tuple[int, ...],
+                    urdf_joints: tuple[UrdfJoint, ...]) -> tuple[ParameterLayout, Chain, tuple[str, ...]]:
+    return _compile(convention, joint_types, beta_joints, urdf_joints)
+
+
+def _compiled(convention: Convention, joint_types: tuple[str, ...], beta_joints: tuple[int, ...],
+              urdf_joints: tuple[UrdfJoint, ...]) -> tuple[ParameterLayout, Chain, tuple[str, ...]]:
+    """`_compile`, shared between robots of one structure (the layout and chain depend on the
+    structure only, not on the parameter values, and are immutable): `with_params` in a solver
+    loop does not rebuild them."""
+    try:
+        return _compile_cached(convention, joint_types, beta_joints, urdf_joints)
+    except TypeError:  # an unhashable URDF joint description: compile it
+        return _compile(convention, joint_types, beta_joints, urdf_joints)
+
+
 @dataclass(frozen=True, eq=False)
 class Robot:
     """A robot description (immutable).
@@ -134,7 +152,7 @@ class Robot:
                              f"{len(self.urdf_joints)} for {self.convention.value}")
         if self.convention is Convention.URDF:
             check_structure(self.urdf_joints, tuple(j.type.value for j in self.joints))
-        layout, chain, frame_names = _compile(
+        layout, chain, frame_names = _compiled(
             self.convention, tuple(j.type.value for j in self.joints), self.beta_joints, self.urdf_joints)
         params = np.array(self.params, dtype=float)
         if params.shape != (len(layout.names),):

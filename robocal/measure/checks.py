@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import chain as _chain
 from ..robot import JointType, Robot
+from ..tcp_kernel import tcp_positions
 from ..typing import FloatArray
 from .sets import MeasurementSet
 
@@ -47,16 +47,22 @@ SPREAD_RATIO_LIMIT = 3.0  # measured vs model point spread: kinematic errors cha
 
 
 def check_campaign(robot: Robot, data: MeasurementSet) -> None:
-    """Refuse campaigns that cannot belong to this robot as declared.
-
-    Besides the joint count, compares the spread of the measured points (RMS distance from
-    their centroid, which no choice of instrument frame changes) with that of the nominal
-    model at the same joints. Millimetres of kinematic error change it by a fraction of a
-    percent; a factor 3 or more means wrong units (m read as mm, degrees read as radians)
-    or a campaign of another robot.
+    """Refuse campaigns that cannot belong to this robot as declared: `check_joints`, then
+    `check_spread`.
 
     Raises:
         ValueError: saying what was expected and what arrived.
+    """
+    check_joints(robot, data)
+    if data.n_poses >= 3:
+        check_spread(robot, data, tcp_positions(robot.chain, robot.params, data.q))
+
+
+def check_joints(robot: Robot, data: MeasurementSet) -> None:
+    """The joint count, and every joint value within the robot's limits (a small tolerance).
+
+    Raises:
+        ValueError: naming the pose and joint, and what to check.
     """
     if not isinstance(data, MeasurementSet):
         raise ValueError(f"expected a MeasurementSet, got {type(data).__name__}")
@@ -74,9 +80,20 @@ def check_campaign(robot: Robot, data: MeasurementSet) -> None:
             f"pose {str(data.ids[k])!r}: joint {j + 1} = {data.q[k, j]:.6g} {unit} is outside the limits "
             f"[{lim[j, 0]:.4g}, {lim[j, 1]:.4g}] {unit} of {robot.name} ({int(outside.any(axis=1).sum())} "
             f"poses affected): check the declared joint units (deg vs rad)")
+
+
+def check_spread(robot: Robot, data: MeasurementSet, p_model: FloatArray) -> None:
+    """Compare the spread of the measured points (RMS distance from their centroid, which no
+    choice of instrument frame changes) with that of the nominal model at the same joints,
+    `p_model (N, 3)` mm in any fixed frame. Millimetres of kinematic error change it by a
+    fraction of a percent; a factor 3 or more means wrong units (m read as mm, degrees read
+    as radians) or a campaign of another robot. Fewer than 3 poses are not judged.
+
+    Raises:
+        ValueError: saying both spreads and what to check.
+    """
     if data.n_poses < 3:
         return
-    p_model = _chain.propagate(robot.chain, robot.params, data.q, with_frames=False).T[:, :3, 3]
     s_model, s_meas = _spread(p_model), _spread(data.position)
     if s_model > 1.0 and not (1.0 / SPREAD_RATIO_LIMIT < s_meas / s_model < SPREAD_RATIO_LIMIT):
         raise ValueError(

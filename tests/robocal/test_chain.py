@@ -25,8 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from robocal import chain as kernel
-from robocal import kinematics
+from robocal import kinematics, tcp_kernel
 from robocal.geometry import rotation_error
 from robocal.robot import Joint, Robot
 
@@ -374,4 +373,4 @@ def test_wrong_params_length_raises() -> None:
     with pytest.raises(ValueError, match=rf"expected params with shape \({P},\), got \({P},\s*1\)"):
         kinematics.identification_jacobian(robot, np.zeros(6), robot.params[:, None])
     with pytest.raises(ValueError, match=rf"expected params with shape \({P},\)"):
-        kernel.chain_forward_kinematics(robot.chain, np.zeros(P + 1), np.zeros((2, 6)))
+        tcp_kernel.chain_forward_kinematics(robot.chain, np.zeros(P + 1), np.zeros((2, 6)))
