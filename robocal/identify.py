@@ -366,7 +366,8 @@ def _analysis(problem: Residuals, x: FloatArray, idx: IntArray, names: Sequence[
     """`analyze` of columns `idx` at `x`: from the normal matrix (given, or accumulated over
     chunks) when the Jacobian is tall, from the Jacobian itself (its QR) when it is not.
     Also returns the normal equations it used (None on the QR route)."""
-    priority = [list(names).index(n) for n in order if n in names]
+    position = {n: i for i, n in enumerate(names)}
+    priority = [position[n] for n in order if n in position]
     M = problem.rows * problem.n_poses
     if 4 * idx.size < M:
         ne = normal or problem.normal(x, idx)

@@ -27,7 +27,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
 from scipy.optimize import OptimizeResult
 
 from .typing import FloatArray
@@ -100,11 +99,12 @@ def levenberg_marquardt(
             status = 0
             break
         try:
-            L = np.linalg.cholesky(Hs + mu * eye).astype(np.float64, copy=False)
+            # Hs + μI is symmetric positive definite (Hs ⪰ 0, μ > 0); LU on P × P costs
+            # microseconds and raises only when μ is lost in rounding against Hs
+            delta: FloatArray = -np.linalg.solve(Hs + mu * eye, gs)
         except np.linalg.LinAlgError:
-            mu, nu = mu * nu, nu * 2.0
+            mu, nu = max(mu, 1e-16 * float(np.max(np.diag(Hs)))) * nu, nu * 2.0
             continue
-        delta = -_cho_solve(L, gs)
         x_s_norm = float(np.linalg.norm(x / S))
         step_small = float(np.linalg.norm(delta)) <= xtol * (xtol + x_s_norm)
         x_new = x + S * delta
@@ -140,10 +140,3 @@ def _gradient_small(Hs: FloatArray, gs: FloatArray, cost: float, gtol: float) ->
     r_norm = np.sqrt(2.0 * cost)
     cos = np.abs(gs) / np.where(col_norm > 0, col_norm * r_norm, np.inf)
     return bool(np.max(cos, initial=0.0) <= gtol)
-
-
-def _cho_solve(L: FloatArray, b: FloatArray) -> FloatArray:
-    """(L·Lᵀ)⁻¹·b for a lower-triangular Cholesky factor L."""
-    y = solve_triangular(L, b, lower=True, check_finite=False)
-    z: FloatArray = solve_triangular(L.T, y, lower=False, check_finite=False)
-    return z

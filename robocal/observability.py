@@ -178,24 +178,29 @@ def _combinations(R: FloatArray, fitted: list[int], cols: list[int], names: Sequ
 class _DistanceTest:
     """Fast first pass: accept a column when its distance from the span of the accepted
     ones exceeds the threshold (its σ given the already-fitted parameters is then below the
-    prior). One Gram–Schmidt step per column (twice, for orthogonality). `analyze` keeps
-    this set only if its smallest singular value also clears the threshold — the rule the
-    module states — and otherwise redoes the choice with `_SvdTest`."""
+    prior). Modified Gram–Schmidt: accepting a column takes its direction out of every
+    column at once, so a column's distance is the norm of what is left of it; one more pass
+    against the accepted directions before accepting (rounding in the updates). `analyze`
+    keeps this set only if its smallest singular value also clears the threshold — the
+    rule the module states — and otherwise redoes the choice with `_SvdTest`."""
 
     def __init__(self, R: FloatArray) -> None:
-        self.R = R
+        self.W = np.array(R, dtype=float)
         self.Q: FloatArray = np.zeros((R.shape[0], R.shape[1]))
         self.k = 0
 
     def accept(self, fitted: list[int], c: int, threshold: float) -> bool:
-        v = self.R[:, c].copy()
+        v = self.W[:, c]
+        if float(np.sqrt(v @ v)) <= threshold:
+            return False
         Q = self.Q[:, :self.k]
-        for _ in range(2):
-            v -= Q @ (Q.T @ v)
+        v = v - Q @ (Q.T @ v)
         dist = float(np.sqrt(v @ v))
         if dist <= threshold:
             return False
-        self.Q[:, self.k] = v / dist
+        q = v / dist
+        self.W -= np.outer(q, q @ self.W)
+        self.Q[:, self.k] = q
         self.k += 1
         return True
 

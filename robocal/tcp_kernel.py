@@ -24,6 +24,7 @@ u × (p_tcp − o) (position) and u (orientation), a translation's u and 0.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,59 +58,76 @@ class _Columns:
     n_rows: int
 
 
-class TcpKernel:
-    """One chain over one batch of joints `q (N, n_joints)`: TCP positions and orientations,
-    and the Jacobian of any subset of motions.
+class _Plan:
+    """What the kernel of one chain needs that does not depend on the joint batch: the ops,
+    the slots and their run table, where the elementary values land, and the bookkeeping of
+    every motion set asked for. Built once per chain (`_plan_of`) and shared by every batch.
 
-    Immutable after construction (the joint batch is fixed).
+    A parameter on a joint motion (a θ or d offset) commutes with it — Rz(q + δ) =
+    Rz(q)·Rz(δ) — so δ becomes a constant slot at the head of the next run, and a joint's
+    trigonometry is computed once per batch (`TcpKernel`).
     """
 
-    def __init__(self, chain: Chain, q: FloatArray) -> None:
+    def __init__(self, chain: Chain) -> None:
         self.chain = chain
-        q = np.asarray(q, dtype=float).reshape(-1, chain.n_joints)
-        self.n_poses = int(q.shape[0])
-        self._ops = _runs(chain, with_frames=False)
-        motion, joint, const = chain.motion, chain.joint, chain.const
-        # per joint-driven motion: cos/sin (rotation) or value (translation) of q + const
-        self._trig: dict[int, tuple[FloatArray, FloatArray]] = {}
-        self._lin: dict[int, FloatArray] = {}
-        # constant runs: run number of each op (−1 for joint ops) and its E slots, padded with
-        # the identity slot so that all runs' prefix products advance together
-        const_k = np.array([k for k in range(chain.n_motions) if joint[k] < 0], dtype=int)
-        slot = {int(k): s for s, k in enumerate(const_k)}
-        run_of_op: list[int] = []
-        lengths: list[int] = []
-        for start, stop in self._ops:
-            j = int(joint[start])
-            if j >= 0:
-                run_of_op.append(-1)
-                v = q[:, j] + const[start]
-                if motion[start] < 3:
-                    self._trig[start] = (np.cos(v), np.sin(v))
-                else:
-                    self._lin[start] = np.ascontiguousarray(v)
+        motion, joint, const, param = chain.motion, chain.joint, chain.const, chain.param
+        self.joint_motions: list[int] = []
+        # slots: the elementary transforms composed per parameter vector — every constant
+        # motion (value const + parameter), and the offset of every parameter-driven joint
+        slot_motion: list[int] = []
+        slot_const: list[float] = []
+        runs: list[list[int]] = []   # slot numbers of each run
+        ops: list[tuple[int, int]] = []  # (run number, −1) or (−1, joint motion)
+        self._pos_of: dict[int, tuple[int, int]] = {}  # constant motion → (run, position)
+        pending: int | None = None  # a joint offset slot waiting for the next run
+        for start, stop in _runs(chain, with_frames=False):
+            if joint[start] >= 0:
+                if pending is not None:  # two joint motions in a row: the offset runs alone
+                    ops.append((len(runs), -1))
+                    runs.append([pending])
+                    pending = None
+                self.joint_motions.append(start)
+                ops.append((-1, start))
+                if param[start] >= 0:
+                    pending = len(slot_motion)
+                    slot_motion.append(start)
+                    slot_const.append(0.0)
                 continue
-            run_of_op.append(len(lengths))
-            lengths.append(stop - start)
-        self._run_of_op = tuple(run_of_op)
-        self._lengths = np.array(lengths, dtype=int)
-        max_len = int(self._lengths.max()) if lengths else 0
-        table = np.full((len(lengths), max_len), const_k.size, dtype=int)
-        for op, (start, stop) in enumerate(self._ops):
-            ri = run_of_op[op]
-            if ri >= 0:
-                table[ri, :stop - start] = [slot[k] for k in range(start, stop)]
+            run = [] if pending is None else [pending]
+            pending = None
+            for k in range(start, stop):
+                self._pos_of[k] = (len(runs), len(run))
+                run.append(len(slot_motion))
+                slot_motion.append(k)
+                slot_const.append(float(const[k]))
+            ops.append((len(runs), -1))
+            runs.append(run)
+        if pending is not None:
+            ops.append((len(runs), -1))
+            runs.append([pending])
+        self.ops = tuple(ops)
+        self._run_motions: list[list[int]] = [[] for _ in runs]
+        for k, (ri, _) in self._pos_of.items():
+            self._run_motions[ri].append(k)
+        self._slot_motion = np.array(slot_motion, dtype=int)
+        self._slot_const = np.array(slot_const)
+        self.lengths = np.array([len(r) for r in runs], dtype=int)
+        max_len = int(self.lengths.max()) if runs else 0
+        n_slots = len(slot_motion)
+        # padded with the identity slot so that all runs' prefix products advance together
+        table = np.full((len(runs), max_len), n_slots, dtype=int)
+        for ri, run in enumerate(runs):
+            table[ri, :len(run)] = run
         self._table = table
-        self._const_k = const_k
-        # where each constant motion's value lands in the stacked E (n_const + 1, 4, 4): a
-        # rotation's c, c, s, −s and a translation's value, as flat indices for one `put`
-        m = motion[const_k]
+        # where each slot's value lands in the stacked E (n_slots + 1, 4, 4): a rotation's
+        # c, c, s, −s and a translation's value, as flat indices for one `put` each
+        m = motion[self._slot_motion]
         rot = np.nonzero(m < 3)[0]
         tr = np.nonzero(m >= 3)[0]
         ij = np.array([_ROTATION_COLUMNS[int(a) % 3] for a in m[rot]], dtype=int).reshape(-1, 2)
         rot_i, rot_j = ij[:, 0], ij[:, 1]
         flat = np.ravel_multi_index
-        shape = (const_k.size + 1, 4, 4)
+        shape = (n_slots + 1, 4, 4)
         self._rot_k, self._tr_k = rot, tr
         self._cos_at = np.concatenate([flat((rot, rot_i, rot_i), shape), flat((rot, rot_j, rot_j), shape)])
         self._sin_at = flat((rot, rot_j, rot_i), shape)
@@ -120,16 +138,16 @@ class TcpKernel:
         self._mix: dict[bytes, tuple[IntArray, FloatArray]] = {}
 
     # --- per parameter vector ---------------------------------------------------------------
-    def _motion_offsets(self, params: FloatArray) -> FloatArray:
+    def motion_offsets(self, params: FloatArray) -> FloatArray:
         """(K,) parameter part of every motion's value."""
         off = np.zeros(self.chain.n_motions)
         has_p = self.chain.param >= 0
         off[has_p] = params[self.chain.param[has_p]]
         return off
 
-    def _prefixes(self, off: FloatArray) -> FloatArray:
+    def prefixes(self, off: FloatArray) -> FloatArray:
         """(max_len + 1, n_runs, 4, 4): [r, run] the product of the run's first r motions."""
-        values = self.chain.const[self._const_k] + off[self._const_k]
+        values = self._slot_const + off[self._slot_motion]
         E = self._E0.copy()
         c, s = np.cos(values[self._rot_k]), np.sin(values[self._rot_k])
         E.flat[self._cos_at] = np.concatenate([c, c])
@@ -164,13 +182,12 @@ class TcpKernel:
         slabs: list[tuple[int, int, int]] = []
         joint_rows: list[tuple[int, int]] = []
         n_rows = 0
-        for op, (start, stop) in enumerate(self._ops):
-            inside = np.nonzero((motions >= start) & (motions < stop))[0]
-            ri = self._run_of_op[op]
+        where = {int(m): c for c, m in enumerate(motions.tolist())}
+        for ri, k in self.ops:
             if ri < 0:
                 slabs.append((n_rows, n_rows, len(coef_r)))
-                if inside.size:
-                    c = int(inside[0])
+                c = where.get(k, -1)
+                if c >= 0:
                     u_row[c] = n_rows
                     if is_rot[c]:
                         o_row[c] = n_rows + 1
@@ -180,19 +197,21 @@ class TcpKernel:
                     joint_rows.append((-1, -1))
                 continue
             joint_rows.append((-1, -1))
+            inside = [where[m] for m in self._run_motions[ri] if m in where]
             first, first_coef = n_rows, len(coef_r)
-            for c in inside.tolist():
+            for c in inside:
                 u_row[c] = n_rows
-                coef_r.append(int(motions[c]) - start)
+                coef_r.append(self._pos_of[int(motions[c])][1])
                 coef_run.append(ri)
                 coef_col.append(int(axis[c]))
                 n_rows += 1
-            for c in inside[is_rot[inside]].tolist():
-                o_row[c] = n_rows
-                coef_r.append(int(motions[c]) - start)
-                coef_run.append(ri)
-                coef_col.append(3)
-                n_rows += 1
+            for c in inside:
+                if is_rot[c]:
+                    o_row[c] = n_rows
+                    coef_r.append(self._pos_of[int(motions[c])][1])
+                    coef_run.append(ri)
+                    coef_col.append(3)
+                    n_rows += 1
             slabs.append((first, n_rows, first_coef))
         rot_idx, tr_idx = np.nonzero(is_rot)[0], np.nonzero(~is_rot)[0]
         cols = _Columns(n_rot=int(is_rot.sum()), n=int(motions.size),
@@ -215,19 +234,58 @@ class TcpKernel:
         motions = np.nonzero(incidence.any(axis=1))[0]
         mix = np.zeros((cols.size, motions.size))
         mix[:, self.columns(motions).row_of] = incidence[motions].T
+        motions.setflags(write=False)
+        mix.setflags(write=False)
         self._mix[key] = (motions, mix)
         return motions, mix
 
-    # --- evaluation ---------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _plan_of(chain: Chain) -> _Plan:
+    """The plan of a chain (chains are immutable and hashed by identity)."""
+    return _Plan(chain)
+
+
+class TcpKernel:
+    """One chain over one batch of joints `q (N, n_joints)`: TCP positions and orientations,
+    and the Jacobian of any subset of motions.
+
+    Immutable after construction (the joint batch is fixed).
+    """
+
+    def __init__(self, chain: Chain, q: FloatArray) -> None:
+        self.chain = chain
+        self.plan = _plan_of(chain)
+        q = np.asarray(q, dtype=float).reshape(-1, chain.n_joints)
+        self.n_poses = int(q.shape[0])
+        # per joint-driven motion: cos/sin (rotation) or value (translation) of q + const
+        self._trig: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._lin: dict[int, FloatArray] = {}
+        for k in self.plan.joint_motions:
+            v = q[:, chain.joint[k]] + chain.const[k]
+            if chain.motion[k] < 3:
+                self._trig[k] = (np.cos(v), np.sin(v))
+            else:
+                self._lin[k] = np.ascontiguousarray(v)
+
+    def columns(self, motions: IntArray) -> _Columns:
+        """`_Plan.columns`: where the Jacobian rows of `motions` are (`row_of`: their order)."""
+        return self.plan.columns(motions)
+
+    def parameter_columns(self, cols: IntArray) -> tuple[IntArray, FloatArray]:
+        """`_Plan.parameter_columns`: the motions behind parameter columns and their mix."""
+        return self.plan.parameter_columns(cols)
+
     def state(self, params: FloatArray, poses: slice = slice(None), motions: IntArray | None = None,
               rows: int = 6) -> tuple[FloatArray, FloatArray | None]:
         """TCP state A `(4, 3, n)` of the poses `poses`, and with `motions` the motion Jacobian
         `(len(motions), rows, n)` in the kernel's internal row order (`columns(motions).row_of`
         maps the caller's order to it): rows 0–2 position (mm per unit), 3–5 (`rows=6`) world
         rotation (rad per unit)."""
-        cols = None if motions is None else self.columns(motions)
-        off = self._motion_offsets(params)
-        P = self._prefixes(off)
+        pl = self.plan
+        cols = None if motions is None else pl.columns(motions)
+        off = pl.motion_offsets(params)
+        P = pl.prefixes(off)
         idx = range(self.n_poses)[poses]
         n = len(idx)
         A = np.zeros((4, 3, n))
@@ -237,8 +295,7 @@ class TcpKernel:
             buf = np.empty((cols.n_rows, 3 * n))
             r_, run_, col_ = cols.coef
             coef = P[r_, run_, :, col_]  # (rows, 4): column `col` of the prefix before each motion
-        for op, (start, _stop) in enumerate(self._ops):
-            ri = self._run_of_op[op]
+        for op, (ri, k) in enumerate(pl.ops):
             if ri >= 0:
                 A2 = A.reshape(4, -1)
                 if cols is not None:
@@ -246,9 +303,9 @@ class TcpKernel:
                     s0, s1, c0 = cols.slabs[op]
                     if s1 > s0:
                         np.matmul(coef[c0:c0 + s1 - s0], A2, out=buf[s0:s1])
-                A = (P[self._lengths[ri], ri].T @ A2).reshape(4, 3, n)
+                A = (P[pl.lengths[ri], ri].T @ A2).reshape(4, 3, n)
                 continue
-            m = int(self.chain.motion[start])
+            m = int(pl.chain.motion[k])
             a = m % 3
             if cols is not None:
                 assert buf is not None
@@ -257,13 +314,9 @@ class TcpKernel:
                     buf[ur] = A[a].reshape(-1)
                 if orow >= 0:
                     buf[orow] = A[3].reshape(-1)
-            delta = off[start]
             if m < 3:
-                cq, sq = self._trig[start]
+                cq, sq = self._trig[k]
                 c, s = cq[poses], sq[poses]
-                if delta:
-                    cd, sd = np.cos(delta), np.sin(delta)
-                    c, s = c * cd - s * sd, s * cd + c * sd
                 i, j = _ROTATION_COLUMNS[a]
                 Ai = A[i].copy()
                 A[i] *= c
@@ -271,7 +324,7 @@ class TcpKernel:
                 A[j] *= c
                 A[j] -= s * Ai
             else:
-                A[3] += A[a] * (self._lin[start][poses] + delta)
+                A[3] += A[a] * self._lin[k][poses]
         if cols is None:
             return A, None
         assert buf is not None
@@ -345,9 +398,10 @@ def chain_identification_jacobian(chain: Chain, params: ArrayLike, q: ArrayLike)
     return transforms_of(A).reshape(batch + (4, 4)), np.ascontiguousarray(J).reshape(batch + (6, chain.n_params))
 
 
+@functools.lru_cache(maxsize=64)
 def tail(chain: Chain, first: int) -> Chain:
     """The chain from motion `first` on (same parameter vector and joints): its FK is the TCP in
-    the frame after motion `first − 1`."""
+    the frame after motion `first − 1`. Cached: chains are immutable (and hashed by identity)."""
     return Chain(motion=chain.motion[first:], param=chain.param[first:], joint=chain.joint[first:],
                  const=chain.const[first:], n_params=chain.n_params, n_joints=chain.n_joints)
 

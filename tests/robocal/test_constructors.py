@@ -81,5 +81,8 @@ def test_robot_derived_attributes_stay_out_of_init_and_repr() -> None:
     assert robot.frame_names[0] == "base" and robot.frame_names[-1] == "tcp"
     assert robot.chain.n_params == robot.n_params
     copy = robot.replace(name="copy")
-    assert copy.name == "copy" and copy.chain is not robot.chain
+    # the compiled chain depends on the structure only and is immutable: shared, not rebuilt
+    assert copy.name == "copy" and copy.chain is robot.chain
+    other = Robot.from_table("three", "dh", [Joint(), Joint(), Joint()], [{"a": 100.0}, {"a": 50.0}, {}])
+    assert other.chain is not robot.chain and other.chain.n_joints == 3
     np.testing.assert_array_equal(copy.params, robot.params)

@@ -140,3 +140,35 @@ def test_register_base_with_and_without_shared_points(name: str) -> None:
     p0[nominal.indices([f"base.{c}" for c in ("x", "y", "z", "rx", "ry", "rz")])] = 0.0
     pts = chain_forward_kinematics(nominal.chain, p0, q)[:, :3, 3]
     assert pytest.approx(max(np.linalg.norm(pts, axis=1).max(), 1.0), rel=1e-12) == L1
+
+
+def test_identifiability_from_the_normal_equations_is_the_jacobians() -> None:
+    """The analysis the solver now runs (chunked JᵀJ of the lean kernel, `analyze_normal`) gives
+    the answers of the analysis on the explicit Jacobian of the other kernel (`analyze`), on the
+    real UR5 grid: the same fitted, unobservable and redundant sets and singular values."""
+    from robocal.identify import identification_order
+    from robocal.io.datasets import bundled_dataset_path, load_dataset
+    from robocal.observability import analyze, analyze_normal
+
+    data = load_dataset(bundled_dataset_path("ur5_grid_1000"))
+    nominal = load_robot("ur5").with_frames(tool={"z": 31.0})
+    x, L = register_base(nominal, data)
+    names = nominal.model_parameter_names()
+    idx = nominal.indices(names)
+    order = identification_order(nominal, names)
+    st = _chain.propagate(nominal.chain, x, data.q, with_frames=False)
+    J_other = _chain.motion_jacobian(nominal.chain, st, 3) @ nominal.chain._param_incidence[:, idx]
+    J_other = J_other.reshape(-1, idx.size)
+    options = dict(n_poses=data.n_poses, length_scale_mm=L, noise_mm=0.05, priority=order)
+    ref = analyze(J_other, names, nominal.is_angle()[idx], **options)
+    ne = Residuals(nominal, data, rotation_weight=1000.0, chunk=300).normal(x, idx)
+    got = analyze_normal(ne.H, 3 * data.n_poses, names, nominal.is_angle()[idx], **options)
+    assert got.fitted == ref.fitted and got.unobservable == ref.unobservable and got.fixed == ref.fixed
+    assert [r.parameter for r in got.redundancies] == [r.parameter for r in ref.redundancies]
+    # the Gram route squares the condition number: values far under the threshold (the exact
+    # redundancies, ~1e-6 mm here) are rounding either way; the ones that decide agree closely
+    big = ref.singular_values > ref.threshold
+    assert got.rank == ref.rank and got.threshold == pytest.approx(ref.threshold, rel=1e-12)
+    assert np.allclose(got.singular_values[big], ref.singular_values[big], rtol=1e-9)
+    assert (got.singular_values[~big] < 1e-3 * got.threshold).all()
+    assert got.indices["O1"] == pytest.approx(ref.indices["O1"], rel=1e-9)
