@@ -219,6 +219,7 @@ def identify(
     callback: ProgressCallback | None = None,
     finite_differences: bool = False,
     solver: str = "auto",
+    frames_fit_of: IdentificationResult | None = None,
 ) -> IdentificationResult:
     """Identify the selected parameters of `robot` from `data`.
 
@@ -240,6 +241,9 @@ def identify(
         solver: "auto" (robocal's LM on the normal equations for the plain loss with the
             analytic Jacobian, else scipy's), "robocal" or "minpack" (`least_squares`: a
             cross-check; both stop on MINPACK's tests with the same tolerances).
+        frames_fit_of: an identification of the same nominal robot on the same poses, with
+            the same noise and loss, whose frames-only fit (step 1, its `registered`) this one
+            starts from instead of solving it again — a second selection on one campaign.
 
     Raises:
         ValueError: bad selection or joint count mismatch.
@@ -273,7 +277,10 @@ def identify(
     frames = robot.frame_parameter_names()
     only_frames = start is None and set(selected) == set(frames)
     registered: _Fit | None = None
-    if warm_start or only_frames:
+    reused = None if only_frames else _reused_frames_fit(frames_fit_of, robot, data, nominal_points)
+    if reused is not None:
+        warnings += [w for w in reused.warnings if w.startswith("frames-only fit: ")]
+    elif warm_start or only_frames:
         # step 1, the frames alone on every pose from the nominal model: the "registered" model
         # and the warm start; for the selection "frames" it is the answer
         frame_warnings: list[str] = []
@@ -288,7 +295,10 @@ def identify(
         x = (start or robot).params.copy()
         L: float | None = None
         selected_frames = tuple(n for n in selected if n in set(frames))
-        if registered is not None and start is None and set(frames) <= set(selected):
+        if reused is not None and start is None and set(frames) <= set(selected):
+            assert reused.registered is not None
+            x, L = reused.registered.params.copy(), lever_length(robot, data, points=nominal_points)
+        elif registered is not None and start is None and set(frames) <= set(selected):
             x, L = registered.x_solved, registered.L
         elif warm_start and selected_frames:
             # another start point, or only some frames selected: those frames alone first
@@ -313,8 +323,23 @@ def identify(
         residuals=residuals, rms_mm=float(np.sqrt(np.mean(np.sum(pos**2, axis=1)))),
         n_iterations=len(history), converged=bool(fit.solution is not None and fit.solution.status > 0),
         message=(fit.solution.message if fit.solution is not None else "nothing fitted"), warnings=tuple(warnings),
-        registered=None if registered is None else (model if only_frames else robot.with_params(registered.x)),
+        registered=(reused.registered if reused is not None else None if registered is None
+                    else model if only_frames else robot.with_params(registered.x)),
     )
+
+
+def _reused_frames_fit(previous: IdentificationResult | None, robot: Robot, data: MeasurementSet,
+                       points: FloatArray) -> IdentificationResult | None:
+    """`previous` when its frames-only fit can start this identification (checked: the same
+    nominal robot, as many poses, a frames fit there); None without one."""
+    if previous is None:
+        return None
+    same_robot = (previous.nominal.param_names == robot.param_names
+                  and np.array_equal(previous.nominal.params, robot.params))
+    if not same_robot or previous.registered is None or previous.residuals.shape[0] != data.n_poses:
+        raise ValueError("frames_fit_of: expected an identification of this nominal robot on these poses "
+                         "with its frames-only fit (warm_start=True)")
+    return previous
 
 
 @dataclass(frozen=True, eq=False)

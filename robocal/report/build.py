@@ -93,10 +93,12 @@ def _full_fit(nominal: Robot, ident: MeasurementSet, scheme: str, res: Identific
     of the arm. A scheme whose own fit is that one (full, target correction, D-10 — which copies
     out of it) reuses it; a scheme that fits less (T-10, the frames, an explicit set) leaves
     structured model error in its residuals, which would flag good poses, so the full model is
-    identified on the same poses for the flags only."""
+    identified on the same poses for the flags only, from the scheme's own frames-only fit (the
+    same first step on the same poses: not solved twice)."""
     if parameters is None and scheme in ("full", "target", "d10"):
         return res
-    return identify(nominal, ident, parameters="full", loss=loss, noise_mm=noise_mm)
+    return identify(nominal, ident, parameters="full", loss=loss, noise_mm=noise_mm,
+                    frames_fit_of=res if res.registered is not None else None)
 
 
 def exclude_poses(ident: MeasurementSet, valid: MeasurementSet | None, exclude: Sequence[str]

@@ -209,3 +209,23 @@ def test_wrong_units_are_refused(rs010n):
     degrees_as_rad = MeasurementSet(q=np.degrees(data.q), position=data.position)
     with pytest.raises(ValueError, match=r"pose '\d+': joint \d = .* rad is outside the limits .*\(deg vs rad\)"):
         identify(rs010n, degrees_as_rad)
+
+
+def test_a_second_selection_reuses_the_first_ones_frames_fit(rs010n):
+    """`frames_fit_of`: the full model started from the T-10 identification's frames-only fit
+    reaches the full model identified from scratch (step 1 is the same fit on the same poses)."""
+    nominal = rs010n
+    _, data, _ = _campaign(rs010n, 300, 3, noise=0.02)
+    t10 = identify(nominal, data, parameters="compensable+frames", noise_mm=0.02)
+    fresh = identify(nominal, data, noise_mm=0.02)
+    reused = identify(nominal, data, noise_mm=0.02, frames_fit_of=t10)
+    fit = nominal.indices(fresh.fitted)
+    assert reused.fitted == fresh.fitted
+    assert (np.abs(reused.robot.params[fit] - fresh.robot.params[fit]) / fresh.sigma[fit]).max() < 1e-4
+    assert reused.registered is t10.registered
+    assert np.array_equal(reused.registered.params, fresh.registered.params)
+    other = nominal.with_params({"a[2]": nominal.value("a[2]") + 1.0})
+    with pytest.raises(ValueError, match="frames_fit_of: expected an identification of this nominal robot"):
+        identify(other, data, frames_fit_of=t10)
+    with pytest.raises(ValueError, match="on these poses"):
+        identify(nominal, data.subset(np.arange(200)), frames_fit_of=t10)

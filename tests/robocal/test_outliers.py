@@ -174,7 +174,12 @@ def test_a_scheme_that_fits_less_flags_against_the_full_model():
     for scheme in ("t10", "frames"):
         out = run_result(nominal, spoiled, valid, scheme, noise_mm=0.02).outliers
         assert out is not None and full is not None and out.validation is not None
-        assert out.identification == full.identification and out.validation == full.validation, scheme
+        for mine, theirs in ((out.identification, full.identification), (out.validation, full.validation)):
+            # the same flags; the full fit a T-10 run makes for them starts from the T-10 run's
+            # own frames-only fit, so its residuals agree to rounding (1e-12 mm), not bitwise
+            assert mine.pose_ids == theirs.pose_ids and mine.flagged == theirs.flagged, scheme
+            assert np.allclose(mine.residual_mm, theirs.residual_mm, rtol=0, atol=1e-9), scheme
+            assert np.allclose(mine.z, theirs.z, rtol=0, atol=1e-7), scheme
     flagged = set(full.identification.flagged_ids())
     assert bad <= flagged and len(flagged - bad) < 0.01 * (spoiled.n_poses - len(bad))
 
