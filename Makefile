@@ -30,6 +30,7 @@ lint: $(BIN)/.installed
 
 bench: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_identify.py
+	$(BIN)/python benchmarks/bench_run_latency.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -123,8 +123,20 @@ def serve(args: argparse.Namespace) -> int:
     shown = f"[{settings.host}]" if ":" in settings.host else settings.host
     print(f"robocal workbench on http://{shown}:{settings.port} (data in {settings.data_dir.resolve()}, "
           f"{settings.workers} solver process{'es' if settings.workers != 1 else ''})", file=sys.stderr, flush=True)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level,
-                timeout_graceful_shutdown=10)
+    from .services.jobs import end_event_streams
+
+    class Server(uvicorn.Server):
+        """uvicorn's server, ending the open job event streams first when it shuts down: it
+        waits for the responses in progress, and a page following a running job would
+        otherwise hold Ctrl+C for the whole graceful timeout (the page reconnects)."""
+
+        async def shutdown(self, sockets: list[Any] | None = None) -> None:
+            end_event_streams()
+            await super().shutdown(sockets)
+
+    config = uvicorn.Config(create_app(settings), host=settings.host, port=settings.port, log_level=args.log_level,
+                            timeout_graceful_shutdown=10)
+    Server(config).run()
     return 0
 
 

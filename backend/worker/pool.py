@@ -26,6 +26,16 @@ A `ProcessPoolExecutor` breaks as a whole when one of its processes dies, so the
 a pool killed for one job go back to the queue without counting an attempt. Stale jobs of any
 worker are recovered every few seconds. A child whose parent dies (SIGKILL of the server)
 exits instead of lingering as an orphan; its job is recovered after restart.
+
+Pickup is pushed: an enqueue in this process (a request of the `robocal serve` the pool runs
+in) wakes the dispatcher once its transaction commits, and so does a finished attempt (a free
+solver process) — the 0.1 s poll of the queue remains for jobs enqueued by other processes.
+The solvers' progress and final writes reach this process's listeners (the event streams of
+`GET /api/jobs/{id}/events`) as datagrams through a `notify.Relay`.
+
+Priority: solver processes run `solver_niceness` (10) steps below the server's CPU priority
+(`nice`, every thread of the process), so that on a small machine a long solve leaves the
+API process, its requests and its dispatcher the CPU they need.
 """
 
 from __future__ import annotations
@@ -40,9 +50,11 @@ import threading
 import time
 import traceback
 import uuid
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
@@ -53,7 +65,7 @@ from robocal.identify import Cancelled
 from ..core.config import Settings
 from ..core.db import make_engine, make_session_factory, utcnow
 from ..models import JobRow, JobStatus
-from . import queue
+from . import notify, queue
 from .tasks import JobContext, resolve
 
 log = logging.getLogger("robocal.worker")
@@ -61,14 +73,34 @@ log = logging.getLogger("robocal.worker")
 _child_factory: sessionmaker[Session] | None = None
 
 
-def _init_child(database_url: str, parent_pid: int) -> None:
-    """Solver process start-up: own engine; exit if the parent goes away."""
+def lower_priority(steps: int) -> int:
+    """Lower this process's CPU priority by `steps` nice levels (capped at 19), in every
+    thread: on Linux a nice value belongs to a thread, and those started before this call
+    (BLAS threads started at import) would keep the old one. Returns the new nice value."""
+    if steps < 0:
+        raise ValueError(f"expected a number of nice steps >= 0 (lower priority only), got {steps}")
+    if not hasattr(os, "setpriority"):  # no nice values on this platform (Windows)
+        return 0
+    target = min(os.getpriority(os.PRIO_PROCESS, 0) + steps, 19)
+    tasks = Path("/proc/self/task")
+    threads = [int(p.name) for p in tasks.iterdir()] if tasks.is_dir() else [0]
+    for tid in threads:
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, tid, target)
+    return target
+
+
+def _init_child(database_url: str, parent_pid: int, relay_address: str | None = None, niceness: int = 0) -> None:
+    """Solver process start-up: a lower CPU priority, own engine, notices to the dispatcher's
+    process; exit if the parent goes away."""
     global _child_factory
     # Ctrl+C reaches the whole process group: the server shuts the pool down; the solver
     # must not die first in the middle of a write
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    lower_priority(niceness)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     _child_factory = make_session_factory(make_engine(database_url))
+    notify.forward_to(relay_address)
 
     def watch_parent() -> None:
         while True:
@@ -158,6 +190,13 @@ class WorkerPool:
     # past this an idle process that never picks the job up (stopped, wedged) lets it go stale
     start_grace_seconds: float = 60.0
 
+    # nice levels the solver processes run below the dispatcher's process (see the module docstring)
+    solver_niceness: int = 10
+
+    # the dispatcher's poll of the queue, for jobs this process is not told about (enqueued by
+    # another process on the same database)
+    poll_seconds: float = 0.1
+
     def __init__(self, settings: Settings, factory: sessionmaker[Session], *, processes: int | None = None) -> None:
         self.settings = settings
         self.factory = factory
@@ -167,19 +206,30 @@ class WorkerPool:
         self._thread: threading.Thread | None = None
         self._executor: ProcessPoolExecutor | None = None
         self._held: dict[int, _Held] = {}
+        self._wake = threading.Event()  # set: the dispatcher looks at the queue now
+        self._relay: notify.Relay | None = None
+        self._unsubscribe: Callable[[], None] | None = None
 
     def start(self) -> None:
         if self.processes <= 0:
             return
+        self._relay = notify.Relay()
+        self._unsubscribe = notify.subscribe(self._on_notice)
         self._executor = self._new_executor()
         queue.recover_stale(self.factory, self.settings.stale_after_seconds)
         self._thread = threading.Thread(target=self._loop, name="robocal-dispatcher", daemon=True)
         self._thread.start()
 
+    def _on_notice(self, job_id: int, claimable: bool) -> None:
+        if claimable:  # a job was queued in this process (or handed back): claim it now
+            self._wake.set()
+
     def _new_executor(self) -> ProcessPoolExecutor:
+        relay = self._relay.address if self._relay is not None else None
         return ProcessPoolExecutor(
             max_workers=self.processes, mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_child, initargs=(self.settings.resolved_database_url(), os.getpid()))
+            initializer=_init_child,
+            initargs=(self.settings.resolved_database_url(), os.getpid(), relay, self.solver_niceness))
 
     def _kill_processes(self, *, wait: bool = False) -> None:
         """SIGKILL every solver process of the pool and drop the pool: SIGKILL ends a stopped
@@ -216,6 +266,14 @@ class WorkerPool:
             self._restart("solver processes died")
             return
         self._held[job.id] = _Held(job, future, time.monotonic())
+        future.add_done_callback(lambda _: self._attempt_ended(job.id))
+
+    def _attempt_ended(self, job_id: int) -> None:
+        """A solver process is free (its attempt returned, failed or its pool broke): the
+        dispatcher reaps it and claims the next job now; the job's row changed (listeners
+        may have heard it from the solver already — one notice more costs one read)."""
+        self._wake.set()
+        notify.announce(job_id)
 
     def _reap(self) -> None:
         """Forget finished attempts; a solver that died under its job (killed, out of memory)
@@ -282,6 +340,7 @@ class WorkerPool:
     def _loop(self) -> None:
         last_recovery = last_watch = time.monotonic()
         while not self._stop.is_set():
+            self._wake.clear()  # a notice from here on makes the wait below return at once
             try:
                 self._reap()
                 if time.monotonic() - last_watch > self.settings.heartbeat_seconds:
@@ -299,13 +358,18 @@ class WorkerPool:
                         log.warning("recovered stale jobs %s", recovered)
             except Exception:  # keep dispatching; the database may be busy
                 log.exception("dispatcher error")
-            self._stop.wait(0.1)
+            self._wake.wait(self.poll_seconds)
 
     def stop(self, timeout: float = 10.0) -> None:
         self._stop.set()
+        self._wake.set()
+        if self._unsubscribe is not None:
+            self._unsubscribe()
         if self._thread is not None:
             self._thread.join(timeout=timeout)
         if self._executor is not None:
             # solver processes hold no state worth waiting for: stop them, hand their jobs back
             self._kill_processes(wait=True)
             queue.requeue_own(self.factory, self.worker_id)
+        if self._relay is not None:
+            self._relay.close()

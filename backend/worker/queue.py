@@ -16,7 +16,10 @@
   `queued` (or `failed` after max attempts), their lease cleared — a crash or a SIGKILL
   loses nothing;
 * finish: the final status, once; a job body writes its result idempotently (keyed by
-  its own ids), so running it twice stores it once.
+  its own ids), so running it twice stores it once;
+* notices: every committed change of a job's status or progress is announced (`notify`) —
+  an enqueue or a cancel once its transaction commits — so that the dispatcher claims a new
+  job at once and an event stream sends the change at once; the row stays the truth.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from ..core.db import rowcount, utcnow
 from ..models import JobRow, JobStatus
+from . import notify
 
 
 @dataclass(frozen=True)
@@ -52,11 +56,13 @@ def attempt_owns(job_id: int, lease: str | None) -> ColumnElement[bool]:
 
 
 def enqueue(session: Session, *, kind: str, payload: dict[str, Any], max_attempts: int = 3) -> JobRow:
-    """Add a queued job to `session` (the caller commits)."""
+    """Add a queued job to `session` (the caller commits; the commit wakes this process's
+    dispatcher)."""
     job = JobRow(kind=kind, payload=payload, status=JobStatus.QUEUED, max_attempts=max_attempts,
                  progress=0.0, message="queued", attempts=0, cancel_requested=False, created_at=utcnow())
     session.add(job)
     session.flush()
+    notify.announce_after_commit(session, job.id, claimable=True)
     return job
 
 
@@ -78,6 +84,7 @@ def claim(factory: sessionmaker[Session], worker_id: str) -> ClaimedJob | None:
         session.commit()
     if row is None:
         return None
+    notify.announce(int(row.id))
     return ClaimedJob(id=int(row.id), kind=str(row.kind), payload=dict(row.payload), attempts=int(row.attempts),
                       lease=str(row.lease))
 
@@ -98,6 +105,8 @@ def heartbeat(factory: sessionmaker[Session], job_id: int, *, lease: str, progre
         row = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
                               .returning(JobRow.cancel_requested)).first()
         session.commit()
+    if row is not None and (progress is not None or message is not None):
+        notify.announce(job_id)  # a plain beat changes nothing a reader shows
     return row is None or bool(row.cancel_requested)
 
 
@@ -112,6 +121,8 @@ def finish(factory: sessionmaker[Session], job_id: int, status: JobStatus, *, le
         written = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
                                   .returning(JobRow.id)).first()
         session.commit()
+    if written is not None:
+        notify.announce(job_id)
     return written is not None
 
 
@@ -128,6 +139,7 @@ def request_cancel(session: Session, job_id: int) -> JobRow | None:
     elif job.status is JobStatus.RUNNING:
         job.cancel_requested = True
         job.message = "cancel requested"
+    notify.announce_after_commit(session, job_id)
     return job
 
 
@@ -157,6 +169,8 @@ def recover_stale(factory: sessionmaker[Session], stale_after_seconds: float) ->
         why = f"no heartbeat for {stale_after_seconds:g} s"
         touched = [job.id for job in stale if _lose_attempt(session, job, why)]
         session.commit()
+    for job_id in touched:
+        notify.announce(job_id, claimable=True)
     return touched
 
 
@@ -167,6 +181,8 @@ def recover(factory: sessionmaker[Session], job_id: int, *, lease: str, why: str
         job = session.scalars(select(JobRow).where(attempt_owns(job_id, lease))).one_or_none()
         lost = job is not None and _lose_attempt(session, job, why)
         session.commit()
+    if lost:
+        notify.announce(job_id, claimable=True)
     return lost
 
 
@@ -179,6 +195,7 @@ def requeue(factory: sessionmaker[Session], job_id: int, *, lease: str,
                         .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
                                 message=message[:500], attempts=JobRow.attempts - 1))
         session.commit()
+    notify.announce(job_id, claimable=True)
 
 
 def requeue_own(factory: sessionmaker[Session], worker_id: str) -> int:

@@ -1,6 +1,6 @@
 /* Shared helpers of the dashboard pages (window.RC): REST calls with readable errors, the
    write token, DOM building, number formatting, CSV downloads of plotted numbers, Plotly
-   defaults and job polling. Numbers are shown as the API sends them, in the units it names
+   defaults and following jobs. Numbers are shown as the API sends them, in the units it names
    (mm / deg); the scheme names come from GET /api/schemes, their labels and titles from each
    run's `scheme_label` and its robot's `schemes` (labelled by the robot's controller profile:
    "T-10" on an RS010N, "re-identified (24)" on a UR5), and which runs compare from each run's
@@ -303,23 +303,46 @@
   }
 
   // --- jobs --------------------------------------------------------------------------------
-  /** Poll GET /api/jobs/{id} every `interval` ms, calling onUpdate(job), until it finished. */
-  function pollJob(jobId, onUpdate, interval) {
-    const every = interval || 500;
+  /** Follow a job until it finished, calling onUpdate(job) on each change; resolves with the
+      final job. The server pushes the changes (GET /api/jobs/{id}/events, an EventSource);
+      without EventSource, or when the stream is refused or keeps failing, GET /api/jobs/{id}
+      is polled every `interval` ms instead. */
+  function followJob(jobId, onUpdate, interval) {
     return new Promise((resolve, reject) => {
-      let failures = 0;
-      const tick = async () => {
-        try {
-          const job = await api(`/api/jobs/${jobId}`);
-          failures = 0;
-          onUpdate(job);
-          if (FINISHED.includes(job.status)) return resolve(job);
-        } catch (e) {
-          if (++failures >= 10 || (e instanceof ApiError && e.status === 404)) return reject(e);
-        }
-        setTimeout(tick, every);
+      const poll = () => {
+        const every = interval || 500;
+        let failures = 0;
+        const tick = async () => {
+          try {
+            const job = await api(`/api/jobs/${jobId}`);
+            failures = 0;
+            onUpdate(job);
+            if (FINISHED.includes(job.status)) return resolve(job);
+          } catch (e) {
+            if (++failures >= 10 || (e instanceof ApiError && e.status === 404)) return reject(e);
+          }
+          setTimeout(tick, every);
+        };
+        tick();
       };
-      tick();
+      if (typeof EventSource !== "function") { poll(); return; }
+      const source = new EventSource(url(`/api/jobs/${jobId}/events`));
+      let errors = 0;
+      const onJob = (ev) => {
+        let job;
+        try { job = JSON.parse(ev.data); } catch (e) { return; }
+        errors = 0;
+        onUpdate(job);
+        if (FINISHED.includes(job.status)) { source.close(); resolve(job); }
+      };
+      source.addEventListener("job", onJob);
+      source.addEventListener("done", onJob);
+      source.onerror = () => {
+        // the server ends a long stream and the browser reconnects by itself (CONNECTING), and
+        // the new stream starts with the job's state; refused (404, no event stream: CLOSED) or
+        // failing again and again (a proxy that cuts it): poll instead
+        if (source.readyState === EventSource.CLOSED || ++errors >= 3) { source.close(); poll(); }
+      };
     });
   }
 
@@ -415,6 +438,6 @@
     finite, num, sig, decimalsFor, pct, date, schemesReady, useRobots, schemeLabel, schemeTitle, schemeOrder,
     runScheme, runTitle, runLabel, badge,
     validationText, comparableGroups, compareHref,
-    toCsv, download, csvButton, plot, axis, baseLayout, pollJob, jobBox, submitting, options, ready,
+    toCsv, download, csvButton, plot, axis, baseLayout, followJob, jobBox, submitting, options, ready,
   };
 })();

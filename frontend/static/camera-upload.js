@@ -142,7 +142,7 @@
     fill("camera-job-box", h("p", { class: "hint" }, `Import job #${jobId}: detection, pose fit and storage run in a solver process.`), box);
     let job;
     try {
-      job = await RC.pollJob(jobId, box.update);
+      job = await RC.followJob(jobId, box.update);
     } catch (e) {
       RC.showError("camera-job-box", e, `Job #${jobId}`);
       return;

@@ -142,7 +142,7 @@
         fill("simulate-status", box, h("p", { class: "links" }, "Campaigns:",
           made.map((c) => link(`/campaigns/${c.id}`, `#${c.id} ${c.name}`))));
         loadAll();
-        const job = await RC.pollJob(started.job.id, box.update);
+        const job = await RC.followJob(started.job.id, box.update);
         box.update(job);
         loadAll();
       });

@@ -94,7 +94,7 @@
     const box = RC.jobBox("plan-job");
     fill("plan-job-box", box);
     try {
-      await RC.pollJob(plan.job_id, box.update, 500);
+      await RC.followJob(plan.job_id, box.update, 500);
       const done = await api(`/api/plans/${plan.id}`);
       await loadList();
       if (done.result) renderResult(done);

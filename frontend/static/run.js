@@ -65,7 +65,7 @@
     fill("job-box", box, h("div", { class: "row" }, cancel), errs, footer);
     let job;
     try {
-      job = await RC.pollJob(run.job_id, (j) => {
+      job = await RC.followJob(run.job_id, (j) => {
         box.update(j);
         cancel.hidden = RC.FINISHED.includes(j.status);
         fill(footer, jobFooter(j));
