@@ -163,15 +163,14 @@ def _combinations(R: FloatArray, fitted: list[int], cols: list[int], names: Sequ
     if not fitted:
         return tuple(Redundancy(names[c]) for c in cols)
     betas, *_ = np.linalg.lstsq(R[:, fitted], R[:, cols], rcond=None)
+    # back to unscaled units: J_c/s_c = Σ β_j J_j/s_j  ->  Δx_c acts like Σ (β_j s_j/s_c) Δx_j
+    coefs = (betas * scale[fitted][:, None] / scale[cols][None, :]).T.tolist()
     out = []
-    for beta, col in zip(betas.T, cols, strict=True):
-        # back to unscaled units: J_c/s_c = Σ β_j J_j/s_j  ->  Δx_c acts like Σ (β_j s_j/s_c) Δx_j
-        coef = beta * scale[fitted] / scale[col]
-        weight = np.abs(beta)
-        keep = weight > 0.05 * max(weight.max(), 1e-300)
-        order = np.argsort(-weight[keep])
-        idx = np.array(fitted)[keep][order]
-        out.append(Redundancy(names[col], tuple(names[i] for i in idx), tuple(float(c) for c in coef[keep][order])))
+    for beta, coef, col in zip(np.abs(betas).T.tolist(), coefs, cols, strict=True):
+        big = 0.05 * max(max(beta), 1e-300)
+        # the terms that matter, largest first (a stable sort: ties keep the fitted order)
+        keep = sorted((j for j, w in enumerate(beta) if w > big), key=lambda j: -beta[j])
+        out.append(Redundancy(names[col], tuple(names[fitted[j]] for j in keep), tuple(coef[j] for j in keep)))
     return tuple(out)
 
 
@@ -179,29 +178,21 @@ class _DistanceTest:
     """Fast first pass: accept a column when its distance from the span of the accepted
     ones exceeds the threshold (its σ given the already-fitted parameters is then below the
     prior). Modified Gram–Schmidt: accepting a column takes its direction out of every
-    column at once, so a column's distance is the norm of what is left of it; one more pass
-    against the accepted directions before accepting (rounding in the updates). `analyze`
-    keeps this set only if its smallest singular value also clears the threshold — the
-    rule the module states — and otherwise redoes the choice with `_SvdTest`."""
+    column at once, so a column's distance is the norm of what is left of it (MGS gives that
+    residual norm stably). `analyze` keeps this set only if its smallest singular value also
+    clears the threshold — the rule the module states — and otherwise redoes the choice with
+    `_SvdTest`."""
 
     def __init__(self, R: FloatArray) -> None:
         self.W = np.array(R, dtype=float)
-        self.Q: FloatArray = np.zeros((R.shape[0], R.shape[1]))
-        self.k = 0
 
     def accept(self, fitted: list[int], c: int, threshold: float) -> bool:
         v = self.W[:, c]
-        if float(np.sqrt(v @ v)) <= threshold:
-            return False
-        Q = self.Q[:, :self.k]
-        v = v - Q @ (Q.T @ v)
         dist = float(np.sqrt(v @ v))
         if dist <= threshold:
             return False
         q = v / dist
         self.W -= np.outer(q, q @ self.W)
-        self.Q[:, self.k] = q
-        self.k += 1
         return True
 
 
@@ -356,13 +347,13 @@ def _analyze_factor(R: FloatArray, s_all: FloatArray, Vt: FloatArray, n_rows: in
     # null-space directions of the full selection, for the report
     null_dirs = []
     s_pad = np.concatenate([s_all, np.zeros(P - s_all.size)])
-    for i in np.nonzero(s_pad <= threshold)[0]:
-        v = Vt[i] * scale
-        v = v / np.abs(v).max()
-        big = np.nonzero(np.abs(v) > 0.05)[0]
-        cols = big[np.argsort(-np.abs(v[big]))].tolist()
+    weak = np.nonzero(s_pad <= threshold)[0]
+    V = Vt[weak] * scale
+    V = V / np.abs(V).max(axis=1, keepdims=True)
+    for i, v in zip(weak.tolist(), V.tolist(), strict=True):
+        cols = sorted((j for j, c in enumerate(v) if abs(c) > 0.05), key=lambda j: -abs(v[j]))
         null_dirs.append(Redundancy(f"direction {i + 1} (s = {s_pad[i]:.3g})",
-                                    tuple(names[j] for j in cols), tuple(float(v[j]) for j in cols)))
+                                    tuple(names[j] for j in cols), tuple(v[j] for j in cols)))
     return Identifiability(
         names=tuple(names),
         singular_values=s_all,
