@@ -21,43 +21,28 @@ nominal model in the arm's root frame (`robocal.registration.root_points`).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TypedDict
 
 import numpy as np
-from scipy.optimize import OptimizeResult, least_squares
+from scipy.optimize import OptimizeResult
 
 from .geometry import wrap_angle
-from .lm import NormalEquations, levenberg_marquardt
+from .lm import NormalEquations
 from .measure.checks import check_joints, check_spread, declared_noise
 from .measure.sets import MeasurementSet
 from .observability import Identifiability, analyze, analyze_normal
 from .registration import lever_length, register_base, root_points
 from .residuals import Residuals
 from .robot import Convention, Robot
+from .solve import Cancelled, ProgressCallback, SolveOptions, solve_columns
 from .typing import BoolArray, FloatArray, IntArray
+
+__all__ = ["DEFAULT_NOISE_MM", "DEFAULT_ROTATION_WEIGHT", "Cancelled", "IdentificationResult", "ProgressCallback",
+           "identification_order", "identify", "select_parameters"]
 
 DEFAULT_ROTATION_WEIGHT = 1000.0  # mm per rad: 1 mrad of orientation counts as 1 mm at 1 m lever
 DEFAULT_NOISE_MM = 0.05           # residual σ assumed when the campaign does not declare one
-
-
-class Cancelled(Exception):
-    """Raised through the solver when the progress callback asks to stop."""
-
-
-ProgressCallback = Callable[[float, str], bool | None]
-
-
-class _SolveOptions(TypedDict):
-    """The options every `_solve` call of one identification shares."""
-
-    loss: str
-    f_scale: float
-    max_nfev: int | None
-    callback: ProgressCallback | None
-    history: list[float]
-    solver: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,60 +135,6 @@ def identification_order(robot: Robot, selected: Sequence[str]) -> list[int]:
     return sorted(range(len(selected)), key=lambda i: (rank(selected[i]), i))
 
 
-def _solve(problem: Residuals, x_full: FloatArray, fit_idx: IntArray, scale: FloatArray, *,
-           loss: str, f_scale: float, max_nfev: int | None, callback: ProgressCallback | None,
-           progress: tuple[float, float], history: list[float], tol: float = 1e-10,
-           solver: str = "auto", first: NormalEquations | None = None
-           ) -> tuple[FloatArray, OptimizeResult, NormalEquations]:
-    """LM on the fitted columns; returns (x_full, result, normal equations at the result).
-    `first`: the normal equations of the fitted columns at the start, if already known.
-
-    `solver`: "robocal" (`robocal.lm` on the normal equations), "minpack" (`least_squares`
-    LM, or TRF for a robust loss) or "auto" — robocal's for the plain loss with the analytic
-    Jacobian, else scipy's. Both stop on MINPACK's tests with the same tolerances.
-    """
-    base = x_full.copy()
-    n_iter = [0]
-
-    def expand(z: FloatArray) -> FloatArray:
-        x = base.copy()
-        x[fit_idx] = z
-        return x
-
-    def accepted(cost: float) -> None:
-        history.append(cost)
-        n_iter[0] += 1
-        if callback is not None:
-            lo, hi = progress
-            frac = lo + (hi - lo) * (1.0 - 1.0 / (1.0 + 0.3 * n_iter[0]))
-            if callback(frac, f"iteration {n_iter[0]}: cost {cost:.6g}") is False:
-                raise Cancelled("identification cancelled")
-
-    if solver == "auto":
-        solver = "robocal" if loss == "linear" and not problem.finite_differences else "minpack"
-    if solver == "robocal":
-        if loss != "linear":
-            raise ValueError(f"robocal's LM solves the plain least-squares loss, not {loss!r}")
-        res, ne = levenberg_marquardt(lambda z: problem.normal(expand(z), fit_idx), x_full[fit_idx],
-                                      scale[fit_idx], xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
-                                      on_accept=lambda z, ne: accepted(ne.cost), first=first)
-        return expand(res.x), res, ne
-
-    def fun(z: FloatArray) -> FloatArray:
-        return problem.residual(expand(z)).ravel()
-
-    def jac(z: FloatArray) -> FloatArray:
-        x = expand(z)
-        accepted(0.5 * float(np.sum(problem.residual(x) ** 2)))
-        return problem.jacobian(x, fit_idx)
-
-    method = "lm" if loss == "linear" else "trf"
-    res = least_squares(fun, x_full[fit_idx], jac=jac, method=method, loss=loss, f_scale=f_scale,
-                        x_scale=scale[fit_idx], max_nfev=max_nfev, xtol=tol, ftol=tol, gtol=tol)
-    x = expand(res.x)
-    return x, res, problem.normal(x, fit_idx)
-
-
 def identify(
     robot: Robot,
     data: MeasurementSet,
@@ -269,7 +200,7 @@ def identify(
     problem = Residuals(robot, data, rotation_weight, finite_differences)
     history: list[float] = []
     warnings: list[str] = []
-    solve = _SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history,
+    solve = SolveOptions(loss=loss, f_scale=f_scale_mm, max_nfev=max_nfev, callback=callback, history=history,
                           solver=solver)
 
     if callback is not None and callback(0.0, "registering frames") is False:
@@ -361,7 +292,7 @@ class _Fit:
 
 
 def _fit(robot: Robot, problem: Residuals, data: MeasurementSet, names: tuple[str, ...], x_start: FloatArray,
-         noise_mm: float, solve: _SolveOptions, warnings: list[str], *, register: bool,
+         noise_mm: float, solve: SolveOptions, warnings: list[str], *, register: bool,
          progress: tuple[float, float], L: float | None = None, points: FloatArray | None = None) -> _Fit:
     """Identify `names` from `x_start`: the base registered first (Kabsch) when `register`
     and the set holds it, then `_choose_and_solve`; L from the registration, else given,
@@ -403,7 +334,7 @@ def _analysis(problem: Residuals, x: FloatArray, idx: IntArray, names: Sequence[
 
 
 def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...], x_start: FloatArray,
-                      scale: FloatArray, L: float, noise_mm: float, solve: _SolveOptions, warnings: list[str],
+                      scale: FloatArray, L: float, noise_mm: float, solve: SolveOptions, warnings: list[str],
                       progress: tuple[float, float] = (0.2, 0.95)
                       ) -> tuple[Identifiability, Identifiability, FloatArray, OptimizeResult | None,
                                  NormalEquations | None]:
@@ -432,7 +363,7 @@ def _choose_and_solve(robot: Robot, problem: Residuals, selected: tuple[str, ...
         # the start's normal equations, restricted to the fitted columns, are the solver's first
         pos = {int(c): i for i, c in enumerate(cand_idx)}
         first = None if ne_start is None else _restrict(ne_start, np.array([pos[int(f)] for f in fit_idx]))
-        x, res, ne = _solve(problem, x_start, fit_idx, scale, progress=progress, first=first, **solve)
+        x, res, ne = solve_columns(problem, x_start, fit_idx, scale, progress=progress, first=first, **solve)
         # the last step's normal matrix is the one at the estimate: no new Jacobian for it
         at_est, _ = _analysis(problem, x, fit_idx, list(info.fitted), is_angle, order, L, noise_mm, normal=ne)
         if not at_est.fixed:
