@@ -116,17 +116,23 @@ class RealRun:
     stream: Stream
 
 
+def ur5_grid_campaign(c: httpx.Client) -> tuple[int, int]:
+    """(robot id, campaign id): a UR5 with the shipped 1000-pose grid uploaded, over HTTP."""
+    robot = c.post("/api/robots", json={"builtin": "ur5", "tool": TOOL}).json()["id"]
+    campaign = c.post("/api/campaigns", json={"name": "grid", "robot_id": robot,
+                                              "instrument": "laser_tracker"}).json()["id"]
+    with open(UR5_CSV, "rb") as fh:
+        assert c.post(f"/api/campaigns/{campaign}/measurements",
+                      files={"file": (UR5_CSV.name, fh, "text/csv")}).status_code == 201
+    return robot, campaign
+
+
 @pytest.fixture(scope="module")
 def real_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RealRun]:
     tmp = tmp_path_factory.mktemp("events")
     with running_server(tmp / "data", tmp / "server.log") as server, \
             httpx.Client(base_url=server.url, timeout=120) as c:
-        robot = c.post("/api/robots", json={"builtin": "ur5", "tool": TOOL}).json()["id"]
-        campaign = c.post("/api/campaigns", json={"name": "grid", "robot_id": robot,
-                                                  "instrument": "laser_tracker"}).json()["id"]
-        with open(UR5_CSV, "rb") as fh:
-            assert c.post(f"/api/campaigns/{campaign}/measurements",
-                          files={"file": (UR5_CSV.name, fh, "text/csv")}).status_code == 201
+        robot, campaign = ur5_grid_campaign(c)
         started = c.post("/api/runs", json={"robot_id": robot, "campaign_id": campaign, "scheme": "t10",
                                             "split": {"fraction": 0.8, "seed": 0}})
         assert started.status_code == 202, started.text
@@ -378,12 +384,7 @@ def test_a_page_following_a_job_does_not_hold_the_server_at_shutdown(tmp_path: P
     reconnects later), so it stops within seconds, not after uvicorn's 10 s graceful timeout."""
     with running_server(tmp_path / "data", tmp_path / "server.log", args=("--workers", "0")) as server, \
             httpx.Client(base_url=server.url, timeout=30) as c:
-        robot = c.post("/api/robots", json={"builtin": "ur5", "tool": TOOL}).json()["id"]
-        campaign = c.post("/api/campaigns", json={"name": "grid", "robot_id": robot,
-                                                  "instrument": "laser_tracker"}).json()["id"]
-        with open(UR5_CSV, "rb") as fh:
-            assert c.post(f"/api/campaigns/{campaign}/measurements",
-                          files={"file": (UR5_CSV.name, fh, "text/csv")}).status_code == 201
+        robot, campaign = ur5_grid_campaign(c)
         started = c.post("/api/runs", json={"robot_id": robot, "campaign_id": campaign, "scheme": "full"})
         assert started.status_code == 202, started.text
         job_id = started.json()["job"]["id"]  # no solver process: it stays queued, its stream open
