@@ -17,7 +17,7 @@ from typing import Any
 from sqlalchemy import JSON, Boolean, DateTime, Enum, Float, ForeignKey, Integer, String, Text, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from .core.db import Base, utcnow
+from .core.db import Base, FloatArray, utcnow
 
 
 class JobStatus(str, enum.Enum):  # noqa: UP042 — StrEnum would change str() and f-strings
@@ -85,21 +85,23 @@ class CampaignRow(Base):
 
 
 class MeasurementRow(Base):
-    """One measured pose, in internal units (rad / mm)."""
+    """One measured pose, in internal units (rad / mm); the joints and the rotation matrix
+    (9 values, row-major) as float64 arrays (`FloatArray`). The unique (campaign_id, …)
+    indexes serve every lookup by campaign (there is no index on campaign_id alone)."""
 
     __tablename__ = "measurements"
     __table_args__ = (UniqueConstraint("campaign_id", "pose_id"),
                       UniqueConstraint("campaign_id", "seq", name="uq_measurements_campaign_id_seq"))
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"), index=True)
+    campaign_id: Mapped[int] = mapped_column(ForeignKey("campaigns.id", ondelete="CASCADE"))
     seq: Mapped[int] = mapped_column(Integer)
     pose_id: Mapped[str] = mapped_column(String(100))
-    q: Mapped[list[float]] = mapped_column(JSON)
+    q: Mapped[list[float]] = mapped_column(FloatArray)
     x: Mapped[float] = mapped_column(Float)
     y: Mapped[float] = mapped_column(Float)
     z: Mapped[float] = mapped_column(Float)
-    rotation: Mapped[list[float] | None] = mapped_column(JSON)
+    rotation: Mapped[list[float] | None] = mapped_column(FloatArray)
     weight: Mapped[float | None] = mapped_column(Float)
     cycle: Mapped[int | None] = mapped_column(Integer)
     target: Mapped[int | None] = mapped_column(Integer)

@@ -7,11 +7,16 @@ migrations and the models agree on constraint names.
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Sequence
 from datetime import UTC, datetime
+from functools import cache
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import CursorResult, MetaData, Result, Table, create_engine, event
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from sqlalchemy import CursorResult, Dialect, LargeBinary, MetaData, Result, Table, TypeDecorator, create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.engine.interfaces import DBAPIConnection
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
@@ -24,6 +29,11 @@ NAMING_CONVENTION = {
     "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
     "pk": "pk_%(table_name)s",
 }
+
+#: the thread pool's default size in the server (anyio's thread limiter): sync routes at once
+THREADPOOL_TOKENS = 40
+#: SQLite connections kept open (opened on first use), and opened beyond them for a burst
+POOL_SIZE, POOL_OVERFLOW = THREADPOOL_TOKENS, 10
 
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"  # shipped as a package too
 
@@ -42,6 +52,53 @@ def table_of(row: type[Base]) -> Table:
     table = row.__table__
     assert isinstance(table, Table), f"{row.__name__} is mapped to a {type(table).__name__}, expected a Table"
     return table
+
+
+class FloatArray(TypeDecorator[list[float]]):
+    """A short list of floats (a pose's joints, a rotation matrix) stored as its float64
+    values, little-endian, 8 bytes each (`LargeBinary`): no text to format or parse per value
+    (a measurement row's joints were most of a large upload's encoding time as JSON).
+
+    Binds a sequence of numbers, or `bytes` already in this form (`float_bytes`); reads back
+    a list of floats. None is SQL NULL."""
+
+    impl = LargeBinary
+    cache_ok = True
+
+    def process_bind_param(self, value: Sequence[float] | bytes | None, dialect: Dialect) -> bytes | None:
+        if value is None or isinstance(value, bytes):
+            return value
+        return _packer(len(value)).pack(*value)
+
+    def process_result_value(self, value: bytes | None, dialect: Dialect) -> list[float] | None:
+        if value is None:
+            return None
+        return list(_packer(len(value) // 8).unpack(value))
+
+
+@cache
+def _packer(n: int) -> struct.Struct:
+    return struct.Struct(f"<{n}d")
+
+
+def float_bytes(values: ArrayLike) -> bytes:
+    """`values` (numbers, any shape) as `FloatArray` stores them: float64, little-endian, C order."""
+    return np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+def float_rows(stored: Sequence[bytes]) -> NDArray[np.float64]:
+    """(N, k) float64 of N `FloatArray` values of k floats each, decoded at once (not row by row).
+
+    Raises:
+        ValueError: the values do not all hold the same number of floats.
+    """
+    if not stored:
+        return np.zeros((0, 0))
+    width = len(stored[0]) // 8
+    joined = b"".join(stored)
+    if width == 0 or len(joined) != 8 * width * len(stored):
+        raise ValueError(f"expected {len(stored)} stored arrays of {width} floats each, got {len(joined)} bytes")
+    return np.frombuffer(joined, dtype="<f8").reshape(len(stored), width).astype(float)
 
 
 def rowcount(result: Result[*tuple[Any, ...]]) -> int:
@@ -68,7 +125,11 @@ def make_engine(url: str) -> Engine:
         path = url.split("///", 1)[-1]
         if path and path != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
-        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 10})
+        # one pooled connection per request thread (Starlette's thread pool runs at most
+        # THREADPOOL_TOKENS sync routes at once): a burst of concurrent reads reuses open
+        # connections instead of opening and closing overflow ones, each with its pragmas
+        engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 10},
+                               pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     return create_engine(url, pool_pre_ping=True)

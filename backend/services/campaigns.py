@@ -8,18 +8,18 @@ Rows hold internal units (q rad / mm, positions mm); pages show them in mm / deg
 
 from __future__ import annotations
 
-import json
+import functools
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Text, cast, func, select, update
+from sqlalchemy import LargeBinary, Row, Select, bindparam, func, select, type_coerce, update
 from sqlalchemy.orm import Session
 
 from robocal.measure.sets import MeasurementSet
 from robocal.units import from_edge, to_edge
 
-from ..core.db import rowcount, table_of, utcnow
+from ..core.db import float_rows, rowcount, table_of, utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, CampaignStatus, Instrument, MeasurementRow
 from ..schemas.campaigns import CampaignCreate, CampaignRead, MeasurementList, MeasurementRead
@@ -48,15 +48,31 @@ def create_campaign(session: Session, *, body: CampaignCreate) -> CampaignRead:
     return CampaignRead.model_validate(row)
 
 
+@functools.cache
+def _campaigns(by_robot: bool, by_id: bool) -> Select[Any]:
+    """The SELECT of the columns `CampaignRead` shows (its fields are columns of the table), in
+    Core, built once per variant (the filters are bound parameters `robot_id` / `campaign_id`),
+    oldest first."""
+    table = table_of(CampaignRow)
+    stmt = select(*(table.c[name] for name in CampaignRead.model_fields)).order_by(table.c.id)
+    if by_robot:
+        stmt = stmt.where(table.c.robot_id == bindparam("robot_id"))
+    if by_id:
+        stmt = stmt.where(table.c.id == bindparam("campaign_id"))
+    return stmt
+
+
 def list_campaigns(session: Session, *, robot_id: int | None = None) -> list[CampaignRead]:
-    stmt = select(CampaignRow).order_by(CampaignRow.id)
-    if robot_id is not None:
-        stmt = stmt.where(CampaignRow.robot_id == robot_id)
-    return [CampaignRead.model_validate(r) for r in session.scalars(stmt)]
+    rows = session.connection().execute(_campaigns(robot_id is not None, False), {"robot_id": robot_id})
+    return [CampaignRead.model_validate(r._mapping) for r in rows]
 
 
 def get_campaign(session: Session, *, campaign_id: int) -> CampaignRead:
-    return CampaignRead.model_validate(campaign_row(session, campaign_id))
+    """One campaign (NotFound when there is none)."""
+    row = session.connection().execute(_campaigns(False, True), {"campaign_id": campaign_id}).first()
+    if row is None:
+        raise NotFound(f"campaign {campaign_id} not found")
+    return CampaignRead.model_validate(row._mapping)
 
 
 def writable_campaign(session: Session, campaign_id: int, action: str = "upload to") -> CampaignRow:
@@ -149,15 +165,9 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
         NotFound: unknown campaign. BadInput: the campaign has no poses.
     """
     campaign = campaign_row(session, campaign_id)
-    M = MeasurementRow
-    rows = session.execute(select(M.pose_id, M.q, M.x, M.y, M.z, M.rotation, M.weight, M.cycle, M.target)
-                           .where(M.campaign_id == campaign_id).order_by(M.seq)).all()
+    rows = _stored_poses(session, campaign_id)
     if not rows:
         raise BadInput(f"campaign {campaign_id} ({campaign.name!r}) has no measurements yet")
-    pose_id, q, x, y, z, rotation, weight, cycle, target = (list(c) for c in zip(*rows, strict=True))
-    n = len(rows)
-    rot = None if any(r is None for r in rotation) else np.array(rotation, dtype=float).reshape(n, 3, 3)
-    w = None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight])
     meta: dict[str, Any] = {"source": f"campaign {campaign_id}", "campaign_id": campaign_id,
                             "campaign": campaign.name, "instrument": campaign.instrument.value}
     sim = campaign.meta.get("simulated")
@@ -165,8 +175,28 @@ def load_measurements(session: Session, campaign_id: int) -> MeasurementSet:
         meta["instrument"] = internal_noise(sim["instrument"])
     # a camera import records the PnP noise robocal estimated for its poses
     meta.update(internal_noise(campaign.meta.get("pose_noise") or {}))
-    return MeasurementSet(q=np.array(q, dtype=float), position=np.column_stack([x, y, z]).astype(float),
-                          rotation=rot, ids=np.array(pose_id), weights=w, cycle=_whole(cycle),
+    return _measurement_set(rows, meta, with_ids=True)
+
+
+def _stored_poses(session: Session, campaign_id: int) -> Sequence[Row[*tuple[Any, ...]]]:
+    """The campaign's poses in seq order: pose id, q, x, y, z, rotation, weight, cycle, target,
+    the joints and rotations as their stored bytes (decoded by `_measurement_set` at once)."""
+    M = MeasurementRow
+    return session.execute(
+        select(M.pose_id, type_coerce(M.q, LargeBinary), M.x, M.y, M.z, type_coerce(M.rotation, LargeBinary),
+               M.weight, M.cycle, M.target).where(M.campaign_id == campaign_id).order_by(M.seq)).all()
+
+
+def _measurement_set(rows: Sequence[Row[*tuple[Any, ...]]], meta: dict[str, Any], *, with_ids: bool) -> MeasurementSet:
+    """The MeasurementSet of `_stored_poses` rows (at least one). Weights: None when no pose
+    has one (missing ones count 1 otherwise); rotations, cycle, target: None unless every pose
+    has them; the pose ids (or the set's default ids without `with_ids`)."""
+    pose_id, q, x, y, z, rotation, weight, cycle, target = (list(c) for c in zip(*rows, strict=True))
+    n = len(rows)
+    rot = None if any(r is None for r in rotation) else float_rows(rotation).reshape(n, 3, 3)
+    w = None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight])
+    return MeasurementSet(q=float_rows(q), position=np.column_stack([x, y, z]).astype(float), rotation=rot,
+                          ids=np.array(pose_id) if with_ids else None, weights=w, cycle=_whole(cycle),
                           target=_whole(target), meta=meta)
 
 
@@ -192,26 +222,10 @@ def edge_noise(record: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _json_values(texts: tuple[str | None, ...]) -> list[Any]:
-    """JSON column values read as text, decoded in one pass (SQL NULL and JSON null: None)."""
-    values: list[Any] = json.loads("[" + ",".join(t or "null" for t in texts) + "]")
-    return values
-
-
 def cycle_measurements(session: Session, campaign: CampaignRow) -> MeasurementSet:
     """What ISO 9283 uses of the campaign's poses (seq order): joints, positions, rotations,
-    weights, cycle and target; the JSON columns come as text and are decoded at once, not
-    row by row. Raises BadInput when the campaign has no poses."""
-    M = MeasurementRow
-    rows = session.execute(select(cast(M.q, Text), M.x, M.y, M.z, cast(M.rotation, Text), M.weight, M.cycle,
-                                  M.target).where(M.campaign_id == campaign.id).order_by(M.seq)).all()
+    weights, cycle and target (no pose ids). Raises BadInput when the campaign has no poses."""
+    rows = _stored_poses(session, campaign.id)
     if not rows:
         raise BadInput(f"campaign {campaign.id} ({campaign.name!r}) has no measurements yet")
-    q, x, y, z, rotation, weight, cycle, target = zip(*rows, strict=True)
-    n = len(rows)
-    rot = _json_values(rotation)
-    return MeasurementSet(
-        q=np.array(_json_values(q), dtype=float), position=np.column_stack([x, y, z]).astype(float),
-        rotation=None if any(r is None for r in rot) else np.array(rot, dtype=float).reshape(n, 3, 3),
-        weights=None if all(v is None for v in weight) else np.array([1.0 if v is None else v for v in weight]),
-        cycle=_whole(cycle), target=_whole(target), meta={"campaign_id": campaign.id})
+    return _measurement_set(rows, {"campaign_id": campaign.id}, with_ids=False)

@@ -5,9 +5,10 @@ Uploads are read by robocal's entry point for an uploaded file (`robocal.io.uplo
 shared datasets' layouts are recognised by their header) into a MeasurementSet and what was
 detected (layout, delimiter, header, units, generated ids); here they are checked against the
 campaign's robot and against the poses already stored, then inserted in one transaction with
-one bulk INSERT, under the campaign's write lock (concurrent uploads wait for each other: see
-`_append`). Any refusal leaves nothing stored. A preview runs the same reading and checks and
-stores nothing. Rows hold internal units (q rad / mm, positions mm).
+one bulk INSERT (on SQLite the driver's executemany over plain tuples: see `_insert`), under
+the campaign's write lock (concurrent uploads wait for each other: see `_append`). Any
+refusal leaves nothing stored. A preview runs the same reading and checks and stores
+nothing. Rows hold internal units (q rad / mm, positions mm).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from robocal.measure.sets import MeasurementSet
 from robocal.robot import Robot
 from robocal.units import to_edge
 
-from ..core.db import table_of, utcnow
+from ..core.db import float_bytes, table_of, utcnow
 from ..errors import BadInput, Conflict
 from ..models import CampaignRow, MeasurementRow
 from ..schemas.campaigns import (
@@ -96,12 +97,13 @@ def preview_csv(session: Session, *, campaign_id: int, file: IO[bytes], filename
     try:
         robot = load_robot_model(session, campaign.robot_id)
         parsed = _parse_csv(file, filename, options, robot)
-        rows = _rows(robot, campaign.id, parsed, source=filename)
+        mset = _checked(robot, parsed, source=filename)
         n_stored, has_orientation = session.execute(
             select(CampaignRow.n_poses, CampaignRow.has_orientation).where(CampaignRow.id == campaign.id)).one()
-        _number(rows, _next_seq(session, campaign.id), parsed.ids_generated)
-        refusal = (_kind_refusal(campaign.id, n_stored, has_orientation, parsed.measurements, filename)
-                   or _stored_ids_clash(session, campaign.id, [r["pose_id"] for r in rows], filename))
+        start = _next_seq(session, campaign.id)
+        ids = _pose_ids(mset, parsed.ids_generated, start)
+        refusal = (_kind_refusal(campaign.id, n_stored, has_orientation, mset, filename)
+                   or _stored_ids_clash(session, campaign.id, ids, filename))
         if refusal is not None:
             raise refusal
     except CsvRefused:
@@ -110,15 +112,21 @@ def preview_csv(session: Session, *, campaign_id: int, file: IO[bytes], filename
         raise CsvRefused(str(exc), header=parsed.header) from None
     finally:
         session.rollback()    # end the read transaction: nothing is written
-    shown = rows[:PREVIEW_ROWS]
-    units = robot.joint_units
-    q_edge = to_edge(np.array([r["q"] for r in shown], dtype=float).reshape(len(shown), len(units)),
-                     units).tolist()   # as GET …/measurements answers
-    items = [MeasurementRead(pose_id=r["pose_id"], seq=r["seq"], q_deg=q_edge[k], x_mm=r["x"], y_mm=r["y"],
-                             z_mm=r["z"], rotation=r["rotation"], weight=r["weight"], cycle=r["cycle"],
-                             target=r["target"]) for k, r in enumerate(shown)]
-    return MeasurementPreview(**_detected(parsed), n_poses=parsed.measurements.n_poses,
-                              has_orientation=parsed.measurements.has_orientation, rows=items)
+    shown = mset.subset(np.arange(min(PREVIEW_ROWS, mset.n_poses)))
+    n = shown.n_poses
+    q_edge = to_edge(shown.q, robot.joint_units).tolist()   # as GET …/measurements answers
+    pos = shown.position.tolist()
+
+    def column(values: np.ndarray | None) -> list[Any]:
+        return [None] * n if values is None else values.tolist()
+
+    rotation = column(None if shown.rotation is None else shown.rotation.reshape(n, 9))
+    weight, cycle, target = column(shown.weights), column(shown.cycle), column(shown.target)
+    items = [MeasurementRead(pose_id=ids[k], seq=start + k, q_deg=q_edge[k], x_mm=pos[k][0], y_mm=pos[k][1],
+                             z_mm=pos[k][2], rotation=rotation[k], weight=weight[k], cycle=cycle[k], target=target[k])
+             for k in range(n)]
+    return MeasurementPreview(**_detected(parsed), n_poses=mset.n_poses, has_orientation=mset.has_orientation,
+                              rows=items)
 
 
 def _detected(parsed: ParsedUpload) -> dict[str, Any]:
@@ -138,9 +146,9 @@ def upload_json(session: Session, *, campaign_id: int, payload: Any) -> UploadRe
     return _append(session, campaign, parsed, source="JSON body")
 
 
-def _rows(robot: Robot, campaign_id: int, parsed: ParsedUpload, *, source: str) -> list[dict[str, Any]]:
-    """The rows to insert (seq, and generated pose ids, still unset) after every check that
-    depends only on the upload and the robot: joint count, joint limits and spread, id length."""
+def _checked(robot: Robot, parsed: ParsedUpload, *, source: str) -> MeasurementSet:
+    """The upload's poses after every check that depends only on the upload and the robot:
+    joint count, joint limits and spread, id length."""
     mset = parsed.measurements
     if mset.n_joints != robot.n_joints:
         raise BadInput(f"{source}: expected {robot.n_joints} joint columns for robot {robot.name!r}, "
@@ -149,19 +157,56 @@ def _rows(robot: Robot, campaign_id: int, parsed: ParsedUpload, *, source: str) 
         check_campaign(robot, mset)
     except ValueError as exc:
         raise BadInput(f"{source}: {exc}") from None
-    n = mset.n_poses
-    ids: list[str] | None = None if parsed.ids_generated else mset.ids.tolist()
-    long = [pid for pid in ids or () if len(pid) > POSE_ID_MAX]
-    if ids is not None and long:
-        raise BadInput(f"{source}: data row {ids.index(long[0]) + 1}: pose id {long[0][:20]!r}… is longer than "
+    long = np.flatnonzero(np.char.str_len(mset.ids) > POSE_ID_MAX) if not parsed.ids_generated else np.array([])
+    if long.size:
+        k = int(long[0])
+        raise BadInput(f"{source}: data row {k + 1}: pose id {str(mset.ids[k])[:20]!r}… is longer than "
                        f"{POSE_ID_MAX} characters")
-    q, pos = mset.q.tolist(), mset.position.tolist()
-    rot = mset.rotation.reshape(n, 9).tolist() if mset.rotation is not None else [None] * n
-    extra = {k: (v.tolist() if v is not None else [None] * n)
-             for k, v in (("weight", mset.weights), ("cycle", mset.cycle), ("target", mset.target))}
-    return [{"campaign_id": campaign_id, "seq": None, "pose_id": None if ids is None else ids[i], "q": q[i],
-             "x": pos[i][0], "y": pos[i][1], "z": pos[i][2], "rotation": rot[i], "weight": extra["weight"][i],
-             "cycle": extra["cycle"][i], "target": extra["target"][i]} for i in range(n)]
+    return mset
+
+
+def _pose_ids(mset: MeasurementSet, generated: bool, start: int) -> list[str]:
+    """The pose ids the upload's poses get: the file's, or (without ids in the file) their
+    seq numbers from `start`."""
+    return [str(seq) for seq in range(start, start + mset.n_poses)] if generated else mset.ids.tolist()
+
+
+def _columns(campaign_id: int, mset: MeasurementSet, start: int, ids: list[str]) -> dict[str, list[Any]]:
+    """The measurement rows to insert, column by column (`MeasurementRow`'s names; internal
+    units): seq numbers from `start`, pose ids `ids`; joints and rotations as the bytes
+    `FloatArray` stores, sliced from one conversion of the whole array."""
+    n = mset.n_poses
+    pos = mset.position.T.tolist()
+
+    def optional(values: np.ndarray | None) -> list[Any]:
+        return [None] * n if values is None else values.tolist()
+
+    return {"campaign_id": [campaign_id] * n, "seq": list(range(start, start + n)), "pose_id": ids,
+            "q": _row_bytes(mset.q), "x": pos[0], "y": pos[1], "z": pos[2],
+            "rotation": [None] * n if mset.rotation is None else _row_bytes(mset.rotation.reshape(n, 9)),
+            "weight": optional(mset.weights), "cycle": optional(mset.cycle), "target": optional(mset.target)}
+
+
+def _row_bytes(values: np.ndarray) -> list[bytes]:
+    """Each row of an (N, k) array as `FloatArray` stores it."""
+    data, width = float_bytes(values), 8 * values.shape[1]
+    return [data[i:i + width] for i in range(0, len(data), width)]
+
+
+def _insert(session: Session, columns: dict[str, list[Any]]) -> None:
+    """Insert the rows of `columns` (see `_columns`) in one executemany. SQLite: the driver's
+    executemany over plain tuples (SQLAlchemy's bind processing of a dict per row was most of
+    a large upload's insert time); other databases: a Core INSERT of a dict per row."""
+    table = table_of(MeasurementRow)
+    conn = session.connection()
+    if conn.dialect.name != "sqlite":
+        keys = list(columns)
+        rows = [dict(zip(keys, row, strict=True)) for row in zip(*columns.values(), strict=True)]
+        session.execute(insert(table), rows)
+        return
+    compiled = insert(table).compile(dialect=conn.dialect, column_keys=list(columns))
+    assert compiled.positiontup is not None, "SQLite binds parameters by position"
+    conn.exec_driver_sql(str(compiled), list(zip(*(columns[k] for k in compiled.positiontup), strict=True)))
 
 
 def _kind_refusal(campaign_id: int, n_stored: int, has_orientation: bool, mset: MeasurementSet,
@@ -179,18 +224,10 @@ def _next_seq(session: Session, campaign_id: int) -> int:
     return 0 if last is None else last + 1
 
 
-def _number(rows: list[dict[str, Any]], start: int, generated: bool) -> None:
-    """Give the rows their seq numbers from `start` (and, without ids in the file, their ids)."""
-    for i, row in enumerate(rows):
-        row["seq"] = start + i
-        if generated:
-            row["pose_id"] = str(start + i)
-
-
 def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, source: str) -> UploadResult:
     """Store the upload's poses after the campaign's, all or nothing.
 
-    Everything that depends only on the upload is checked and built first. Then the write
+    Everything that depends only on the upload is checked first. Then the write
     transaction starts with the guarded UPDATE of the campaign row: that takes the
     campaign's write lock (SQLite: the database's write lock, taken by the transaction's
     first statement, so a concurrent upload waits on the busy timeout instead of failing on
@@ -199,11 +236,11 @@ def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, so
     and gap-free), the generated pose ids, the campaign's upload log. A pose id already
     stored is refused by the (campaign_id, pose_id) unique constraint in the same transaction.
     """
-    mset = parsed.measurements
-    rows = _rows(load_robot_model(session, campaign.robot_id), campaign.id, parsed, source=source)
-    n = len(rows)
+    mset = _checked(load_robot_model(session, campaign.robot_id), parsed, source=source)
+    n = mset.n_poses
     record = {"source": source, "format": mset.meta.get("format", "default"), "added": n, "units": dict(parsed.units)}
     table = table_of(CampaignRow)
+    ids: list[str] = []
     try:
         if not lock_open_campaign(session, campaign.id):
             raise Conflict(f"campaign {campaign.id} was closed during the upload: nothing was stored")
@@ -212,13 +249,14 @@ def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, so
         refusal = _kind_refusal(campaign.id, n_stored, has_orientation, mset, source)
         if refusal is not None:
             raise refusal
-        _number(rows, _next_seq(session, campaign.id), parsed.ids_generated)
+        start = _next_seq(session, campaign.id)
+        ids = _pose_ids(mset, parsed.ids_generated, start)
         meta = dict(meta or {})
         meta["uploads"] = [*list(meta.get("uploads", []))[-99:], {**record, "at": utcnow().isoformat()}]
         span = _temperature_span(mset.meta.get("temperature_c"), meta.get("temperature_c"))
         if span is not None:
             meta["temperature_c"] = span
-        session.execute(insert(table_of(MeasurementRow)), rows)  # one executemany, no ORM bookkeeping per row
+        _insert(session, _columns(campaign.id, mset, start, ids))
         session.execute(update(table).where(table.c.id == campaign.id)
                         .values(n_poses=select(func.count()).where(MeasurementRow.campaign_id == campaign.id)
                                 .scalar_subquery(),
@@ -226,7 +264,7 @@ def _append(session: Session, campaign: CampaignRow, parsed: ParsedUpload, *, so
         session.commit()
     except IntegrityError:
         session.rollback()
-        raise _stored_ids_refusal(session, campaign.id, [r["pose_id"] for r in rows], source) from None
+        raise _stored_ids_refusal(session, campaign.id, ids, source) from None
     except BaseException:
         session.rollback()
         raise

@@ -5,9 +5,12 @@ checks) and `CsvTable`, whose accessors (`numbers`, `integers`, `text`, `unique_
 one column at a time. It knows nothing about measurements; `robocal.io.measurements` and the
 dataset importers in `robocal.io.datasets` build on it.
 
-Files are streamed line by line, each line split with the `csv` module, rather than loaded
-with a bulk parser so that every row keeps its 1-based file line: each error is a `ValueError`
-naming the source, that line and the column, and no partial table is ever returned.
+Files are read in blocks of lines (`READ_CHARS` at a time) rather than loaded with a bulk
+parser so that every row keeps its 1-based file line: each error is a `ValueError` naming the
+source, that line and the column, and no partial table is ever returned. A block without
+quotes whose lines all hold the header's field count is split in one pass, straight into
+columns (the usual case, and most of a large file's reading time); any other block line by
+line, with the `csv` module where a line has quotes.
 
 Lines and cells are bounded (`MAX_LINE_CHARS`, `MAX_CELL_CHARS`): a line's length is checked
 as it is read, before the `csv` module sees it, so an 8 MB line is refused by its number
@@ -40,6 +43,8 @@ DELIMITERS = (",", ";", "\t")
 MAX_LINE_CHARS = 65_536
 #: longest accepted cell: numbers and ids need tens of characters (pose ids are stored up to 100)
 MAX_CELL_CHARS = 4_096
+#: characters a table reads at once (then split into lines): more than a line at the limit
+READ_CHARS = 1 << 18
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
 
@@ -51,14 +56,25 @@ def csv_error(source: str, line: int, column: str | None, message: str) -> Value
 
 @dataclass(frozen=True, eq=False)
 class CsvTable:
-    """A parsed CSV: stripped header names, raw string rows and each row's 1-based file line."""
+    """A parsed CSV: stripped header names, the raw string cells of each column (one list per
+    header name, a cell per data row) and each data row's 1-based file line."""
 
     source: str
     header: tuple[str, ...]
-    rows: list[list[str]]
+    columns: tuple[list[str], ...]
     lines: list[int]
     header_line: int
     decimal: str
+
+    @property
+    def n_rows(self) -> int:
+        """Data rows (blank lines are not rows)."""
+        return len(self.lines)
+
+    @property
+    def rows(self) -> list[list[str]]:
+        """The cells row by row (made from the columns on each call)."""
+        return [list(row) for row in zip(*self.columns, strict=True)]
 
     def index(self, name: str) -> int:
         """Position of column `name`; missing -> ValueError listing the header."""
@@ -71,7 +87,7 @@ class CsvTable:
     def text(self, name: str) -> StrArray:
         """(N,) stripped strings of column `name`; empty cells -> ValueError."""
         i = self.index(name)
-        out = np.array([r[i].strip() for r in self.rows], dtype=str)
+        out = np.array([c.strip() for c in self.columns[i]], dtype=str)
         empty = np.nonzero(out == "")[0]
         if empty.size:
             raise csv_error(self.source, self.lines[empty[0]], name, "empty cell: expected a value")
@@ -80,7 +96,7 @@ class CsvTable:
     def numbers(self, name: str) -> FloatArray:
         """(N,) finite floats of column `name`, honouring the declared decimal mark."""
         i = self.index(name)
-        cells = [r[i] for r in self.rows]
+        cells = self.columns[i]
         if self.decimal != ".":
             cells = [c.replace(self.decimal, ".") for c in cells]
         try:
@@ -89,7 +105,7 @@ class CsvTable:
             raise self._bad_number(name, i, cells) from None
         bad = np.nonzero(~np.isfinite(values))[0]
         if bad.size:
-            raw = self.rows[bad[0]][i].strip()
+            raw = self.columns[i][bad[0]].strip()
             raise csv_error(self.source, self.lines[bad[0]], name, f"expected a finite number, got {raw!r}")
         return values
 
@@ -98,7 +114,7 @@ class CsvTable:
         values = self.numbers(name)
         bad = np.nonzero(values != np.round(values))[0]
         if bad.size:
-            raw = self.rows[bad[0]][self.index(name)].strip()
+            raw = self.columns[self.index(name)][bad[0]].strip()
             raise csv_error(self.source, self.lines[bad[0]], name, f"expected an integer, got {raw!r}")
         return values.astype(int)
 
@@ -120,7 +136,7 @@ class CsvTable:
             try:
                 float(cell)
             except ValueError:
-                raw = self.rows[k][i].strip()
+                raw = self.columns[i][k].strip()
                 break
         else:  # pragma: no cover - numpy and float() disagree
             return csv_error(self.source, self.header_line, name, "could not convert column to numbers")
@@ -186,26 +202,56 @@ def read_csv_table(source: Source, *, delimiter: str | None = None, decimal: str
 
 
 def _parse(name: str, handle: IO[str], delimiter: str | None, decimal: str) -> CsvTable:
-    lines = ((n, text) for n, text in _lines(name, handle) if text.strip())
-    first = next(lines, None)
-    if first is None:
+    header: tuple[str, ...] = ()
+    header_line, delim = 0, delimiter or ","
+    columns: tuple[list[str], ...] = ()
+    line_nos: list[int] = []
+    for start, block in _line_blocks(name, handle):
+        texts, numbers = block, list(range(start, start + len(block)))
+        kept = [k for k, text in enumerate(block) if text.strip()]   # blank lines are skipped
+        if len(kept) < len(block):
+            texts, numbers = [block[k] for k in kept], [start + k for k in kept]
+        if not header and texts:
+            header_line, raw = numbers[0], texts[0]
+            delim = delimiter or _sniff(raw, decimal)
+            header = tuple(h.strip() for h in _split(name, header_line, raw, delim))
+            _check_header(name, header_line, header, delim, raw)
+            columns = tuple([] for _ in header)
+            texts, numbers = texts[1:], numbers[1:]
+        if texts:
+            _add_rows(name, texts, numbers, delim, header, columns, line_nos)
+    if not header:
         raise csv_error(name, 1, None, "empty file: expected a header line and data rows")
-    header_line, raw = first
-    delim = delimiter or _sniff(raw, decimal)
-    header = tuple(h.strip() for h in _split(name, header_line, raw, delim))
-    _check_header(name, header_line, header, delim, raw)
-    rows, line_nos = [], []
-    for n, text in lines:
+    if not line_nos:
+        raise csv_error(name, header_line, None, "header only: expected data rows after the header")
+    return CsvTable(name, header, columns, line_nos, header_line, decimal)
+
+
+def _add_rows(name: str, texts: list[str], numbers: list[int], delim: str, header: tuple[str, ...],
+              columns: tuple[list[str], ...], line_nos: list[int]) -> None:
+    """Append the cells of the non-blank lines `texts` (file lines `numbers`) to `columns`.
+
+    Lines without quotes that all hold the header's field count (and cannot hold a cell
+    over the limit) are split in one pass; otherwise line by line, in file order, so the
+    first problem of the file is the one named."""
+    width = len(header)
+    body = delim.join(texts)
+    if ('"' not in body and "\0" not in body and max(map(len, texts)) <= MAX_CELL_CHARS
+            and all(text.count(delim) == width - 1 for text in texts)):
+        cells = body.split(delim)
+        for i, column in enumerate(columns):
+            column.extend(cells[i::width])
+        line_nos.extend(numbers)
+        return
+    for n, text in zip(numbers, texts, strict=True):
         row = _split(name, n, text, delim, header)
-        if len(row) != len(header):
+        if len(row) != width:
             if not any(c.strip() for c in row):
                 continue
-            raise csv_error(name, n, None, f"expected {len(header)} fields as in the header, got {len(row)}")
-        rows.append(row)
+            raise csv_error(name, n, None, f"expected {width} fields as in the header, got {len(row)}")
+        for column, cell in zip(columns, row, strict=True):
+            column.append(cell)
         line_nos.append(n)
-    if not rows:
-        raise csv_error(name, header_line, None, "header only: expected data rows after the header")
-    return CsvTable(name, header, rows, line_nos, header_line, decimal)
 
 
 def read_csv_rows(source: Source, *, delimiter: str = ",", name: str | None = None) -> Iterator[tuple[int, list[str]]]:
@@ -315,6 +361,33 @@ def _lines(name: str, handle: IO[str]) -> Iterator[tuple[int, str]]:
         yield number + 1, tail
 
 
+def _line_blocks(name: str, handle: IO[str]) -> Iterator[tuple[int, list[str]]]:
+    """The lines of `handle` as `_lines` splits and bounds them, a block per `READ_CHARS`
+    read: (1-based number of its first line, the lines' texts). A line over the limit is
+    refused after the block of the lines before it."""
+    number, tail, after_cr = 0, "", False
+    while True:
+        raw = handle.read(READ_CHARS)
+        if not raw:
+            break
+        chunk = raw[1:] if after_cr and raw[0] == "\n" else raw   # '\r' | '\n' split between reads
+        after_cr = raw.endswith("\r")
+        texts = _LINE_BREAK.split(tail + chunk)
+        tail = texts.pop()
+        if texts and max(map(len, texts)) > MAX_LINE_CHARS:
+            k = next(k for k, text in enumerate(texts) if len(text) > MAX_LINE_CHARS)
+            if k:
+                yield number + 1, texts[:k]
+            raise _too_long_line(name, number + k + 1)
+        if texts:
+            yield number + 1, texts
+        number += len(texts)
+        if len(tail) > MAX_LINE_CHARS:
+            raise _too_long_line(name, number + 1)
+    if tail:
+        yield number + 1, [tail]
+
+
 def _too_long_line(name: str, line: int) -> ValueError:
     return csv_error(name, line, None, f"the line is longer than {MAX_LINE_CHARS} characters; "
                                     f"expected CSV rows of at most that length")
@@ -332,6 +405,8 @@ def _split(name: str, line: int, text: str, delimiter: str, header: tuple[str, .
             raise csv_error(name, line, None, "a quoted cell is not closed on its line (a cell cannot span "
                                            "lines)") from None
         raise csv_error(name, line, None, f"malformed CSV quoting: {exc}") from None
+    if len(text) <= MAX_CELL_CHARS:   # no cell of it can be longer
+        return cells
     for k, cell in enumerate(cells):
         if len(cell) > MAX_CELL_CHARS:
             column = header[k] if k < len(header) else None

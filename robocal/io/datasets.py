@@ -132,7 +132,7 @@ def read_ipa_6d(path_or_text: Source) -> MeasurementSet:
     goal_rotation = Rotation.from_euler("xyz", goal[:, 3:] * angle_scale("rad")).as_matrix()
     goal_T = make_transform(goal_rotation, goal[:, :3] * length_scale("m"))
     std = _stack(table, IPA_STD)
-    n = len(table.rows)
+    n = table.n_rows
     return MeasurementSet(
         q=_stack(table, IPA_JOINTS) * angle_scale("rad"),
         position=measured[:, :3] * length_scale("mm"), rotation=rotation,
