@@ -6,15 +6,22 @@
       the same run: robocal parsing the same file in-process (`read_tracker_grid`), so the
       ratio is what HTTP + validation + the database add.
   (b) reads under load — GET latency p50/p99 with 20 concurrent clients (threads, one
-      keep-alive httpx client each) on `/api/runs` and `/api/campaigns/{id}`, a bounded
+      keep-alive connection each) on `/api/runs` and `/api/campaigns/{id}`, a bounded
       number of requests: once with the solver idle (baseline), once WHILE full
       identifications of the 100k-pose campaign run in the solver process. Only requests
       that finished while a solve was running count for the second row.
 
+The clients of (b) are plain HTTP/1.1 over a socket each (`RawClient`: a GET line, the
+response read by its Content-Length), about 0.1 ms of CPU per request here; an httpx client
+costs about 2 ms per request, as much as the server, and its 20 threads contending for one
+interpreter lock on a 2-core machine measured mostly themselves. `--client httpx` measures
+with httpx clients as before. The client CPU per request is printed with the latencies, and
+the machine (cores, load average at the start, Python, SQLite) with the results.
+
 Every request goes to 127.0.0.1; request counts are bounded, the server is stopped at the end.
 
     python benchmarks/bench_service.py [--rows 100000] [--repeats 3] [--requests 2000]
-                                       [--clients 20] [--json]
+                                       [--clients 20] [--client raw|httpx] [--json]
 """
 
 from __future__ import annotations
@@ -23,8 +30,10 @@ import argparse
 import contextlib
 import json
 import os
+import platform
 import signal
 import socket
+import sqlite3
 import statistics
 import subprocess
 import sys
@@ -130,32 +139,90 @@ def _wait(client: httpx.Client, job_id: int, timeout: float = 600) -> dict:
     raise RuntimeError(f"job {job_id} did not finish in {timeout} s")
 
 
-def _load(url: str, paths: list[str], n_requests: int, n_clients: int) -> list[tuple[str, float, float]]:
-    """`n_requests` GETs spread over `n_clients` threads, cycling through `paths`;
-    returns (path, finish time (monotonic), latency s) per request."""
+class RawClient:
+    """GETs over one keep-alive HTTP/1.1 connection to 127.0.0.1, as lean as a client can be:
+    the request line and Host header written, the response read up to its Content-Length."""
+
+    def __init__(self, port: int, timeout: float = 30) -> None:
+        self.host = f"{HOST}:{port}"
+        self.sock = socket.create_connection((HOST, port), timeout=timeout)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buffer = b""
+
+    def _fill(self) -> None:
+        chunk = self.sock.recv(1 << 16)
+        if not chunk:
+            raise ConnectionError("the server closed the connection")
+        self.buffer += chunk
+
+    def get(self, path: str) -> tuple[int, bytes]:
+        """(status, body) of `GET path`."""
+        self.sock.sendall(f"GET {path} HTTP/1.1\r\nHost: {self.host}\r\n\r\n".encode())
+        while b"\r\n\r\n" not in self.buffer:
+            self._fill()
+        head, _, self.buffer = self.buffer.partition(b"\r\n\r\n")
+        lines = head.split(b"\r\n")
+        fields = dict(line.split(b":", 1) for line in lines[1:])
+        length = int({k.strip().lower(): v for k, v in fields.items()}[b"content-length"])
+        while len(self.buffer) < length:
+            self._fill()
+        body, self.buffer = self.buffer[:length], self.buffer[length:]
+        return int(lines[0].split()[1]), body
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _load(url: str, paths: list[str], n_requests: int, n_clients: int,
+          client: str = "raw") -> list[tuple[str, float, float]]:
+    """`n_requests` GETs spread over `n_clients` threads, cycling through `paths`, with
+    `RawClient`s (or httpx clients); returns (path, finish time (monotonic), latency s) per
+    request."""
     per_client = [n_requests // n_clients + (1 if i < n_requests % n_clients else 0) for i in range(n_clients)]
+    port = int(url.rsplit(":", 1)[1])
 
     def client_loop(k: int) -> list[tuple[str, float, float]]:
         out = []
-        with httpx.Client(base_url=url, timeout=30) as c:
+        if client == "httpx":
+            with httpx.Client(base_url=url, timeout=30) as c:
+                for i in range(per_client[k]):
+                    path = paths[(i + k) % len(paths)]
+                    t0 = time.perf_counter()
+                    r = c.get(path)
+                    dt = time.perf_counter() - t0
+                    r.raise_for_status()
+                    out.append((path, time.monotonic(), dt))
+            return out
+        raw = RawClient(port)
+        try:
             for i in range(per_client[k]):
                 path = paths[(i + k) % len(paths)]
                 t0 = time.perf_counter()
-                r = c.get(path)
+                code, _ = raw.get(path)
                 dt = time.perf_counter() - t0
-                r.raise_for_status()
+                if code != 200:
+                    raise RuntimeError(f"GET {path}: {code}")
                 out.append((path, time.monotonic(), dt))
+        finally:
+            raw.close()
         return out
 
     with ThreadPoolExecutor(n_clients) as pool:
         return [row for rows in pool.map(client_loop, range(n_clients)) for row in rows]
 
 
+def machine() -> dict:
+    """Where the benchmark runs: cores, load average when it starts, Python, SQLite."""
+    return {"cores": os.cpu_count(), "load_average": os.getloadavg(), "python": platform.python_version(),
+            "sqlite": sqlite3.sqlite_version, "platform": platform.platform()}
+
+
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
 
-def run(rows: int, repeats: int, n_requests: int, n_clients: int) -> dict:
+def run(rows: int, repeats: int, n_requests: int, n_clients: int, client_kind: str = "raw") -> dict:
+    host = machine()
     with tempfile.TemporaryDirectory(prefix="robocal-bench-") as tmp_s:
         tmp = Path(tmp_s)
         csv_path = tmp / f"ur5_tracker_{rows}.csv"
@@ -190,7 +257,10 @@ def run(rows: int, repeats: int, n_requests: int, n_clients: int) -> dict:
                 assert _wait(client, started["job"]["id"])["status"] == "succeeded"
 
                 paths = ["/api/runs", f"/api/campaigns/{big_campaigns[0]}"]
-                idle = _load(server.url, paths, n_requests, n_clients)
+                _load(server.url, paths, min(n_requests, 200), n_clients, client_kind)   # warm-up, not counted
+                cpu0 = time.process_time()
+                idle = _load(server.url, paths, n_requests, n_clients, client_kind)
+                client_ms = (time.process_time() - cpu0) / n_requests * 1e3
 
                 # (b) the same load while full identifications of the big campaigns run
                 jobs = [_ok(client.post("/api/runs", json={"robot_id": robot_id, "campaign_id": cid,
@@ -214,7 +284,7 @@ def run(rows: int, repeats: int, n_requests: int, n_clients: int) -> dict:
                 deadline = time.monotonic() + 300
                 while not windows and time.monotonic() < deadline:
                     time.sleep(0.05)
-                busy = _load(server.url, paths, n_requests, n_clients)
+                busy = _load(server.url, paths, n_requests, n_clients, client_kind)
                 for j in jobs:
                     assert _wait(client, j)["status"] == "succeeded"
                 stop.set()
@@ -230,12 +300,12 @@ def run(rows: int, repeats: int, n_requests: int, n_clients: int) -> dict:
 
     up_med, parse_med = statistics.median(upload_s), statistics.median(parse_s)
     return {
-        "rows": rows, "csv_mb": size_mb, "repeats": repeats,
+        "machine": host, "rows": rows, "csv_mb": size_mb, "repeats": repeats,
         "upload": {"median_s": up_med, "rows_per_s": rows / up_med, "all_s": upload_s,
                    "parse_only_median_s": parse_med, "parse_rows_per_s": rows / parse_med,
-                   "http_over_parse": up_med / parse_med},
+                   "http_over_parse": up_med / parse_med, "rate_of_parse": parse_med / up_med},
         "latency": {
-            "clients": n_clients, "requests": n_requests,
+            "clients": n_clients, "requests": n_requests, "client": client_kind, "client_cpu_ms_per_request": client_ms,
             "idle": {p: stats(idle, p) for p in paths} | {"all": stats(idle, None)},
             "during_solve": {p: stats(in_solve, p) for p in paths} | {"all": stats(in_solve, None)},
             "solve_windows_s": solve_s,
@@ -244,16 +314,20 @@ def run(rows: int, repeats: int, n_requests: int, n_clients: int) -> dict:
 
 
 def _print(out: dict) -> None:
+    m = out["machine"]
+    print(f"machine: {m['cores']} cores, load average at start {' / '.join(f'{x:.2f}' for x in m['load_average'])}, "
+          f"Python {m['python']}, SQLite {m['sqlite']} ({m['platform']})")
     u = out["upload"]
     print(f"(a) upload of a {out['rows']}-row tracker CSV ({out['csv_mb']:.1f} MB) over HTTP, "
           f"median of {out['repeats']}")
     print(f"    {'':<34}{'median s':>10}{'rows/s':>12}")
     print(f"    {'HTTP multipart, end to end':<34}{u['median_s']:10.2f}{u['rows_per_s']:12.0f}")
     print(f"    {'baseline: in-process parse only':<34}{u['parse_only_median_s']:10.2f}{u['parse_rows_per_s']:12.0f}")
-    print(f"    HTTP / parse-only time: {u['http_over_parse']:.1f}; all uploads: "
-          + ", ".join(f"{s:.2f} s" for s in u["all_s"]))
+    print(f"    upload rows/s / parse rows/s: {u['rate_of_parse']:.2f} (time x{u['http_over_parse']:.1f}); "
+          "all uploads: " + ", ".join(f"{s:.2f} s" for s in u["all_s"]))
     lat = out["latency"]
-    print(f"(b) GET latency, {lat['clients']} concurrent clients, {lat['requests']} requests per phase "
+    print(f"(b) GET latency, {lat['clients']} concurrent {lat['client']} clients "
+          f"({lat['client_cpu_ms_per_request']:.2f} ms client CPU per request), {lat['requests']} requests per phase "
           f"(solves ran {', '.join(f'{s:.1f} s' for s in lat['solve_windows_s'])})")
     print(f"    {'endpoint':<22}{'phase':<14}{'n':>6}{'p50 ms':>10}{'p99 ms':>10}")
     for key in lat["idle"]:
@@ -270,11 +344,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--requests", type=int, default=2000, help="GETs per phase (bounded)")
     ap.add_argument("--clients", type=int, default=20)
+    ap.add_argument("--client", choices=["raw", "httpx"], default="raw",
+                    help="the clients of (b): plain HTTP/1.1 sockets, or httpx clients")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if not (1 <= args.requests <= 20_000 and 1 <= args.clients <= 64):
         ap.error("--requests must be 1..20000 and --clients 1..64 (a bounded load)")
-    out = run(args.rows, args.repeats, args.requests, args.clients)
+    out = run(args.rows, args.repeats, args.requests, args.clients, args.client)
     print(json.dumps(out, indent=1) if args.json else "", end="\n" if args.json else "")
     if not args.json:
         _print(out)

@@ -6,6 +6,7 @@ lengths in mm, angles in deg); the service stores and serves it, it does not re-
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field, StringConstraints, field_validator
@@ -111,13 +112,26 @@ class RunFields(BaseModel):
     @staticmethod
     def fields_of(run: RunRow) -> dict[str, Any]:
         """The row's fields as the API shows them (status is its job's), but the validation key."""
-        split = (SplitSpec(fraction=run.split_fraction, seed=run.split_seed or 0)
-                 if run.split_fraction is not None else None)
-        return {"id": run.id, "robot_id": run.robot_id, "campaign_id": run.campaign_id,
-                "validation_campaign_id": run.validation_campaign_id, "split": split, "scheme": run.scheme,
-                "controller": run.controller, "scheme_label": run.scheme_label,
-                "options": dict(run.options or {}), "status": run.job.status if run.job is not None else None,
-                "job_id": run.job_id, "created_at": run.created_at, "finished_at": run.finished_at}
+        columns = {name: getattr(run, name) for name in RUN_COLUMNS}
+        return RunFields.columns_of(columns, run.job.status if run.job is not None else None)
+
+    @staticmethod
+    def columns_of(columns: Mapping[Any, Any], status: JobStatus | None) -> dict[str, Any]:
+        """The fields of a run's `RUN_COLUMNS` (as a SELECT of them returns them) and its job's
+        status, as the API shows them, but the validation key."""
+        fraction = columns["split_fraction"]
+        split = None if fraction is None else SplitSpec(fraction=fraction, seed=columns["split_seed"] or 0)
+        return {"id": columns["id"], "robot_id": columns["robot_id"], "campaign_id": columns["campaign_id"],
+                "validation_campaign_id": columns["validation_campaign_id"], "split": split,
+                "scheme": columns["scheme"], "controller": columns["controller"],
+                "scheme_label": columns["scheme_label"], "options": dict(columns["options"] or {}),
+                "status": status, "job_id": columns["job_id"], "created_at": columns["created_at"],
+                "finished_at": columns["finished_at"]}
+
+
+#: the columns of a run row that every answer about a run shows (`RunFields.columns_of`)
+RUN_COLUMNS = ("id", "robot_id", "campaign_id", "validation_campaign_id", "split_fraction", "split_seed", "scheme",
+               "controller", "scheme_label", "options", "job_id", "created_at", "finished_at")
 
 
 class RunRead(RunFields):
@@ -172,14 +186,19 @@ class ResultSummary(BaseModel):
         """The summary written with a result."""
         return cls.of_result(result.as_dict(), result.validation_key())
 
+    @classmethod
+    def of_stored(cls, summary: dict[str, Any] | None, result: dict[str, Any] | None) -> ResultSummary:
+        """The summary of a run with a result: the stored one (written with the result), or for a
+        row stored without one, made from the stored result."""
+        if summary is not None:
+            return cls.model_validate(summary)
+        assert result is not None, "a run with neither a summary nor a result has no summary"
+        return cls.of(Result.from_dict(result))  # type: ignore[arg-type]  # a stored RunResultDict
+
 
 def _summary(run: RunRow) -> ResultSummary:
-    """The summary of a run with a result: the stored one (written with the result), or for a
-    row stored without one, made from the result."""
-    if run.summary is not None:
-        return ResultSummary.model_validate(run.summary)
-    assert run.result is not None
-    return ResultSummary.of(Result.from_dict(run.result))  # type: ignore[arg-type]  # a stored RunResultDict
+    """The summary of a run with a result (`ResultSummary.of_stored`)."""
+    return ResultSummary.of_stored(run.summary, run.result)
 
 
 class RunSummary(RunFields):
@@ -189,14 +208,17 @@ class RunSummary(RunFields):
     summary: ResultSummary | None = Field(description="null until the job succeeded")
 
     @classmethod
-    def from_row(cls, run: RunRow, *, include_parameters: bool = False) -> RunSummary:
-        """The run as a listing shows it, from its stored summary (the result is not read);
-        `options.exclude_pose_ids` is shown as its count, `options.n_excluded_poses`."""
-        fields = cls.fields_of(run)
-        excluded = fields["options"].pop("exclude_pose_ids", None)
-        fields["options"]["n_excluded_poses"] = len(excluded or ())
-        succeeded = fields["status"] is JobStatus.SUCCEEDED
-        summary = _summary(run) if succeeded and (run.summary or run.result) else None
+    def from_columns(cls, columns: Mapping[Any, Any], status: JobStatus | None, *, n_excluded: int,
+                     summary: ResultSummary | None, include_parameters: bool = False) -> RunSummary:
+        """The run as a listing shows it, from its `RUN_COLUMNS` and its job's status:
+        `options.exclude_pose_ids` (already left out of `columns["options"]`, or dropped here)
+        is shown as its count `n_excluded`, `options.n_excluded_poses`; `summary` (None unless
+        the job succeeded) without its parameter table unless `include_parameters`."""
+        fields = cls.columns_of(columns, status)
+        fields["options"].pop("exclude_pose_ids", None)
+        fields["options"]["n_excluded_poses"] = n_excluded
+        if status is not JobStatus.SUCCEEDED:
+            summary = None
         if summary is not None and not include_parameters:
             summary.parameters = None
         return cls(**fields, validation_key=None if summary is None else summary.validation_key, summary=summary)

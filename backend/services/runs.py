@@ -8,11 +8,13 @@ of the same job overwrites the same row. Readers take it back with `stored_resul
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session, defer, selectinload
+from sqlalchemy import JSON, ColumnElement, Select, bindparam, func, null, select
+from sqlalchemy.orm import Session, selectinload
 
 from robocal.measure.sets import MeasurementSet
 from robocal.metrics import error_histograms
@@ -23,18 +25,20 @@ from robocal.schemes import SCHEME_NAMES
 from robocal.schemes import scheme as scheme_of
 
 from ..core.config import Settings
-from ..core.db import utcnow
+from ..core.db import table_of, utcnow
 from ..errors import BadInput, Conflict, NotFound
 from ..models import CampaignRow, JobRow, JobStatus, MeasurementRow, RobotRow, RunRow
 from ..schemas.common import MAX_ID
 from ..schemas.runs import (
     MAX_EXCLUDED,
+    RUN_COLUMNS,
     ComparedRun,
     ResultSummary,
     RunComparison,
     RunCreate,
     RunOptions,
     RunResolve,
+    RunSummary,
     SplitSpec,
 )
 from ..worker import queue
@@ -258,16 +262,55 @@ def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
 
 
 # --- read -----------------------------------------------------------------------------------
-def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int | None = None) -> list[RunRow]:
-    """Runs, oldest first, with their jobs. The result column is not read (its size grows with
-    the validation poses): a listing shows `RunRow.summary`; `run.result` loads on access."""
-    stmt = (select(RunRow).options(selectinload(RunRow.job), selectinload(RunRow.robot), defer(RunRow.result))
-            .order_by(RunRow.id))
-    if robot_id is not None:
-        stmt = stmt.where(RunRow.robot_id == robot_id)
-    if campaign_id is not None:
-        stmt = stmt.where(RunRow.campaign_id == campaign_id)
-    return list(session.scalars(stmt))
+@functools.cache
+def _listing(sqlite: bool, include_parameters: bool, by_robot: bool, by_campaign: bool) -> Select[Any]:
+    """The SELECT of a run listing (built once per variant; the filters are bound parameters
+    `robot_id` / `campaign_id`): the columns it shows and the job's status. On SQLite the
+    database drops the excluded pose ids from the options (and counts them) and, without
+    `include_parameters`, the parameter table from the summary."""
+    runs, jobs = table_of(RunRow), table_of(JobRow)
+    shown = [runs.c[name] for name in RUN_COLUMNS if name != "options"]
+    options: ColumnElement[Any]
+    n_excluded: ColumnElement[Any]
+    summary: ColumnElement[Any]
+    if sqlite:
+        options = func.json_remove(runs.c.options, "$.exclude_pose_ids", type_=JSON).label("options")
+        n_excluded = func.coalesce(func.json_array_length(runs.c.options, "$.exclude_pose_ids"), 0)
+        summary = runs.c.summary if include_parameters else func.json_remove(runs.c.summary, "$.parameters", type_=JSON)
+    else:
+        options, n_excluded, summary = runs.c.options, null(), runs.c.summary
+    stmt = (select(*shown, options, n_excluded.label("n_excluded"), summary.label("summary"), jobs.c.status)
+            .select_from(runs.outerjoin(jobs, jobs.c.id == runs.c.job_id)).order_by(runs.c.id))
+    if by_robot:
+        stmt = stmt.where(runs.c.robot_id == bindparam("robot_id"))
+    if by_campaign:
+        stmt = stmt.where(runs.c.campaign_id == bindparam("campaign_id"))
+    return stmt
+
+
+def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int | None = None,
+              include_parameters: bool = False) -> list[RunSummary]:
+    """Runs, oldest first, as a listing shows them: one SELECT of the columns it shows and of
+    its job's status (`_listing`); the result column is not read (its size grows with the
+    validation poses), nor, on SQLite, the excluded pose ids or, without `include_parameters`,
+    the summary's parameter table (on other databases both are dropped here). A succeeded run
+    stored without a summary (by an earlier version) is summarised from its result, read for
+    it alone."""
+    conn = session.connection()
+    stmt = _listing(conn.dialect.name == "sqlite", include_parameters, robot_id is not None, campaign_id is not None)
+    rows = conn.execute(stmt, {"robot_id": robot_id, "campaign_id": campaign_id}).all()
+    unsummarised = [r.id for r in rows if r.status is JobStatus.SUCCEEDED and r.summary is None]
+    results: dict[int, Any] = (dict(session.execute(select(RunRow.id, RunRow.result)
+                                                    .where(RunRow.id.in_(unsummarised))).all())
+                               if unsummarised else {})
+    items = []
+    for r in rows:
+        stored = r.summary is not None or results.get(r.id) is not None
+        excluded = r.n_excluded if r.n_excluded is not None else len((r.options or {}).get("exclude_pose_ids") or ())
+        items.append(RunSummary.from_columns(
+            r._mapping, r.status, n_excluded=excluded, include_parameters=include_parameters,
+            summary=ResultSummary.of_stored(r.summary, results.get(r.id)) if stored else None))
+    return items
 
 
 def get_run(session: Session, *, run_id: int) -> RunRow:

@@ -8,12 +8,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from robocal.kinematics import tcp_position
 from robocal.robot import Robot
 
-from ..models import JobStatus
+from ..models import JobStatus, RobotRow
 from ..services.campaigns import load_measurements
 from ..services.robots import load_robot_model
 from ..services.runs import finished_result, list_runs
@@ -81,12 +82,15 @@ def finished_run_labels(session: Session) -> dict[str, int]:
     """Dropdown label (as the selector shows it) -> run id of every succeeded run, newest first."""
     out: dict[str, int] = {}
     # the listing's summaries: the results themselves (their size grows with the poses) stay unread
-    for run in reversed(list_runs(session)):
-        if run.job is None or run.job.status is not JobStatus.SUCCEEDED or run.summary is None:
-            continue
-        rms = _finite(((run.summary.get("validation") or {}).get("after") or {}).get("rms"))
+    done = [run for run in reversed(list_runs(session)) if run.status is JobStatus.SUCCEEDED and run.summary]
+    names: dict[int, str] = dict(session.execute(
+        select(RobotRow.id, RobotRow.name).where(RobotRow.id.in_({run.robot_id for run in done}))).all())
+    for run in done:
+        assert run.summary is not None
+        validation = run.summary.validation
+        rms = None if validation is None else _finite(validation.after.get("rms"))
         tail = "" if rms is None else f" · {rms:.3f} mm"
-        out[to_plain(f"#{run.id} {run.scheme} · {run.robot.name}{tail}")] = run.id
+        out[to_plain(f"#{run.id} {run.scheme} · {names[run.robot_id]}{tail}")] = run.id
     return out
 
 

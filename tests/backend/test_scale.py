@@ -5,7 +5,8 @@
 * measurement pages by offset and by the keyset cursor are the same pages, in upload order,
   and SQLite answers them from the (campaign_id, seq) index without sorting;
 * the run listing holds summaries whose size does not grow with the number of poses, and
-  reads no result column;
+  reads no result column, nor the excluded pose ids (counted by the database), in one SELECT;
+* pages deep into a 200 000-pose campaign are index ranges, by offset and by keyset;
 * ISO 9283 refuses a campaign without cycle data before loading its measurements.
 """
 
@@ -264,6 +265,97 @@ def test_run_listing_holds_summaries_of_a_size_independent_of_the_poses(client: 
         s.commit()
     again = client.get("/api/runs", params={"include_parameters": True}).json()["items"]
     assert again == with_params
+
+
+def test_run_listing_counts_excluded_poses_without_reading_them(client: TestClient) -> None:
+    """A run excluding many poses: the listing's SELECT leaves the ids in the database (it
+    counts them there) and the summary's parameter table too; the run's own URL has both."""
+    factory = client.app.state.session_factory
+    robot = nominal_robot()
+    rid = add_robot(factory, robot)
+    ident, valid = simulated(robot, 400, 50, seed=4)
+    excluded = [str(p) for p in ident.ids[:150]]
+    created = post_run(client, robot_id=rid, campaign_id=add_campaign(factory, rid, ident, name="i"),
+                       validation_campaign_id=add_campaign(factory, rid, valid, name="v"), scheme="frames",
+                       options={"exclude_pose_ids": excluded})
+    run_in_process(factory, created["job"]["id"])
+    queued = post_run(client, robot_id=rid, campaign_id=created["run"]["campaign_id"], scheme="full")
+    with statements(client) as seen:
+        listed = client.get("/api/runs").json()
+    selects = [sql for sql, _ in seen if "FROM runs" in sql]
+    assert len(selects) == 1, selects        # one SELECT: the runs, their jobs' status
+    assert "json_remove(runs.options" in selects[0] and "json_remove(runs.summary" in selects[0]
+    assert "runs.result" not in selects[0] and "JOIN jobs" in selects[0]
+    done, waiting = listed["items"]
+    assert waiting["id"] == queued["run"]["id"] and waiting["status"] == "queued" and waiting["summary"] is None
+    assert waiting["options"]["n_excluded_poses"] == 0
+    assert done["options"] == {"loss": "linear", "noise_mm": None, "parameters": None, "parent_run_id": None,
+                               "n_excluded_poses": 150}
+    assert done["summary"]["parameters"] is None and done["summary"]["validation"]["n_poses"] == 50
+    assert done["validation_key"] == done["summary"]["validation_key"] is not None
+    full = client.get(f"/api/runs/{done['id']}").json()
+    assert full["options"]["exclude_pose_ids"] == excluded
+    assert {k: v for k, v in full.items() if k not in ("result", "options")} == \
+        {k: v for k, v in done.items() if k not in ("summary", "options")}
+    with_params = client.get("/api/runs", params={"include_parameters": True, "robot_id": rid}).json()["items"]
+    assert with_params[0]["summary"]["parameters"] == full["result"]["parameters"]
+    # campaign_id filters by the identification campaign
+    assert client.get("/api/runs", params={"campaign_id": full["validation_campaign_id"]}).json()["count"] == 0
+
+
+def test_the_runs_listing_has_what_the_pages_read(client: TestClient) -> None:
+    """The fields the dashboard's pages and the 3D view's run selector read of a listed run."""
+    factory = client.app.state.session_factory
+    robot = nominal_robot()
+    rid = add_robot(factory, robot)
+    ident, valid = simulated(robot, 60, 20, seed=6)
+    created = post_run(client, robot_id=rid, campaign_id=add_campaign(factory, rid, ident, name="i"),
+                       validation_campaign_id=add_campaign(factory, rid, valid, name="v"), scheme="full")
+    run_in_process(factory, created["job"]["id"])
+    item = client.get("/api/runs").json()["items"][0]
+    for key in ("id", "robot_id", "campaign_id", "validation_campaign_id", "split", "scheme", "scheme_label",
+                "status", "validation_key", "created_at", "finished_at"):
+        assert key in item, key
+    v = item["summary"]["validation"]
+    for part in ("before", "after"):
+        assert {"mean", "rms", "std", "max", "p95", "mae_x", "mae_y", "mae_z"} <= set(v[part]), part
+    assert v["n_poses"] == 20 and v["registered"] is not None
+    assert set(item["summary"]["fit"]) == {"rms_mm", "iterations", "converged"}
+    from robocal_workbench.backend.viewer.runs import finished_run_labels
+
+    with factory() as s:
+        labels = finished_run_labels(s)
+    assert labels == {f"#{item['id']} full · {robot.name} · {v['after']['rms']:.3f} mm": item["id"]}
+
+
+# --- a campaign of 200 k poses ------------------------------------------------------------------
+def test_pages_of_a_200k_pose_campaign_are_index_ranges(client: TestClient) -> None:
+    """Offset and keyset pages deep into 200 000 poses are answered from the (campaign_id, seq)
+    index (no scan, no sort), and the count of the offset check too."""
+    cid = new_campaign(client)
+    n, q = 200_000, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    with client.app.state.session_factory() as s:
+        s.execute(insert(MeasurementRow), [{"campaign_id": cid, "seq": k, "pose_id": f"p{k}", "q": q,
+                                            "x": float(k), "y": 0.0, "z": 0.0} for k in range(n)])
+        s.execute(CampaignRow.__table__.update().where(CampaignRow.id == cid).values(n_poses=n))
+        s.commit()
+    with statements(client) as seen:
+        by_offset = client.get(f"/api/campaigns/{cid}/measurements", params={"offset": 150_000, "limit": 100}).json()
+        by_key = client.get(f"/api/campaigns/{cid}/measurements", params={"after_seq": 149_999, "limit": 100}).json()
+    assert by_offset == by_key
+    assert by_key["items"][0]["seq"] == 150_000 and by_key["items"][0]["x_mm"] == 150_000.0
+    assert by_key["count"] == n and by_key["next_after_seq"] == 150_099
+    index = _seq_index(client)
+    measured = [(sql, p) for sql, p in seen if "FROM measurements" in sql]
+    assert len(measured) == 3, [sql for sql, _ in measured]   # the offset's check of the seq range, two pages
+    for sql, parameters in measured:
+        plan = _plan(client, sql, parameters)
+        searches = [step for step in plan.split(" | ") if "measurements" in step]
+        assert searches and all(step.startswith("SEARCH measurements USING ") and f"INDEX {index} (campaign_id=?"
+                                in step for step in searches), (sql, plan)
+        assert "SCAN" not in plan and "TEMP B-TREE" not in plan, (sql, plan)
+        if "LIMIT" in sql:   # a page: the range of seq from where it starts
+            assert f"INDEX {index} (campaign_id=? AND seq>?)" in plan, (sql, plan)
 
 
 def test_the_migration_summarises_the_results_stored_before_it(tmp_path: Path) -> None:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, status
+from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session
 
 from ...errors import BadInput
 from ...schemas.campaigns import (
@@ -34,6 +35,7 @@ from ..openapi import Responses
 from ..params import CampaignIdPath, RobotIdQuery
 from ..routing import IdRoute
 from ..uploads import CSV_FORM_FIELDS, CSV_FORM_SCHEMA, csv_form, display_name, read_form, read_json
+from .reads import json_read
 
 router = APIRouter(route_class=IdRoute, tags=["campaigns"])
 
@@ -70,17 +72,20 @@ def create_campaign(body: CampaignCreate, session: SessionDep) -> CampaignRead:
 
 
 @router.get("/api/campaigns", summary="List campaigns", response_model=CampaignList)
-def list_campaigns(session: SessionDep, robot_id: RobotIdQuery = None) -> CampaignList:
+async def list_campaigns(request: Request, robot_id: RobotIdQuery = None) -> Response:
     """All campaigns, oldest first (optionally of one robot version)."""
-    items = service.list_campaigns(session, robot_id=robot_id)
-    return CampaignList(items=items, count=len(items))
+    def read(session: Session) -> CampaignList:
+        items = service.list_campaigns(session, robot_id=robot_id)
+        return CampaignList(items=items, count=len(items))
+
+    return await json_read(request, read)
 
 
 @router.get("/api/campaigns/{campaign_id}", summary="Read a campaign", response_model=CampaignRead,
             responses=_NOT_FOUND)
-def get_campaign(campaign_id: CampaignIdPath, session: SessionDep) -> CampaignRead:
+async def get_campaign(campaign_id: CampaignIdPath, request: Request) -> Response:
     """One campaign: status, pose count, declared units, metadata (a simulated one holds its truth)."""
-    return service.get_campaign(session, campaign_id=campaign_id)
+    return await json_read(request, lambda session: service.get_campaign(session, campaign_id=campaign_id))
 
 
 @router.post("/api/campaigns/{campaign_id}/measurements", summary="Upload measurements",
@@ -114,17 +119,17 @@ async def upload_measurements(campaign_id: CampaignIdPath, request: Request, ses
 
 @router.get("/api/campaigns/{campaign_id}/measurements", summary="Page through measurements",
             response_model=MeasurementList, responses=_NOT_FOUND)
-def list_measurements(campaign_id: CampaignIdPath, session: SessionDep,
-                      offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many poses")] = 0,
-                      limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                      after_seq: Annotated[int | None, Query(
-                          ge=-1, le=MAX_ID, description="keyset cursor: the poses after this seq (the previous "
-                                                        "page's `next_after_seq`; -1: from the start); not with offset")
-                      ] = None) -> MeasurementList:
+async def list_measurements(campaign_id: CampaignIdPath, request: Request,
+                            offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many poses")] = 0,
+                            limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                            after_seq: Annotated[int | None, Query(
+                                ge=-1, le=MAX_ID, description="keyset cursor: the poses after this seq (the "
+                                "previous page's `next_after_seq`; -1: from the start); not with offset")
+                            ] = None) -> Response:
     """Poses in upload order: joints in deg (mm for prismatic joints), positions in mm.
     Deep pages are as fast by `after_seq` as the first; `offset` stays for random access."""
-    return service.list_measurements(session, campaign_id=campaign_id, offset=offset, limit=limit,
-                                     after_seq=after_seq)
+    return await json_read(request, lambda session: service.list_measurements(
+        session, campaign_id=campaign_id, offset=offset, limit=limit, after_seq=after_seq))
 
 
 @router.post("/api/campaigns/{campaign_id}/close", summary="Close a campaign", response_model=CampaignRead,

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, status
+from fastapi import APIRouter, Query, Request, Response, status
+from sqlalchemy.orm import Session
 
 from ...schemas.controllers import SchemeList
 from ...schemas.jobs import JobRead
-from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunResolve, RunSummary
+from ...schemas.runs import RunComparison, RunCreate, RunCreated, RunList, RunRead, RunResolve
 from ...services import runs as service
 from ...services.robots import robot_schemes
 from ..deps import SessionDep, SettingsDep, WriteGuard
 from ..params import CampaignIdQuery, LabelRobotIdQuery, RobotIdQuery, RunIdPath
 from ..routing import IdRoute
+from .reads import json_read
 
 router = APIRouter(route_class=IdRoute, tags=["runs"])
 
@@ -39,16 +41,19 @@ def create_run(body: RunCreate, session: SessionDep, settings: SettingsDep) -> R
 
 
 @router.get("/api/runs", summary="List runs", response_model=RunList)
-def list_runs(session: SessionDep, robot_id: RobotIdQuery = None, campaign_id: CampaignIdQuery = None,
-              include_parameters: Annotated[bool, Query(
-                  description="add each summary's parameter table (as the robot page shows it)")] = False
-              ) -> RunList:
+async def list_runs(request: Request, robot_id: RobotIdQuery = None, campaign_id: CampaignIdQuery = None,
+                    include_parameters: Annotated[bool, Query(
+                        description="add each summary's parameter table (as the robot page shows it)")] = False
+                    ) -> Response:
     """Runs, oldest first, optionally of one robot version and/or one identification campaign:
-    summaries (validation statistics and fit, no per-pose arrays); the whole result is
-    `GET /api/runs/{id}`."""
-    items = [RunSummary.from_row(r, include_parameters=include_parameters)
-             for r in service.list_runs(session, robot_id=robot_id, campaign_id=campaign_id)]
-    return RunList(items=items, count=len(items))
+    summaries (validation statistics and fit, the count of excluded poses; no per-pose arrays);
+    the whole result is `GET /api/runs/{id}`."""
+    def read(session: Session) -> RunList:
+        items = service.list_runs(session, robot_id=robot_id, campaign_id=campaign_id,
+                                  include_parameters=include_parameters)
+        return RunList(items=items, count=len(items))
+
+    return await json_read(request, read)
 
 
 @router.get("/api/runs/compare", summary="Compare runs on the same validation poses", response_model=RunComparison,
@@ -63,9 +68,10 @@ def compare_runs(session: SessionDep, ids: str = Query(description="comma-separa
 
 @router.get("/api/runs/{run_id}", summary="Read a run", response_model=RunRead,
             responses={404: {"description": "unknown run id"}})
-def get_run(run_id: RunIdPath, session: SessionDep) -> RunRead:
+async def get_run(run_id: RunIdPath, request: Request) -> Response:
     """The run, its job's status, and its result once the job succeeded (mm / deg)."""
-    return RunRead.from_row(service.get_run(session, run_id=run_id))
+    return await json_read(request, lambda session: RunRead.from_row(service.get_run(session, run_id=run_id)),
+                           large=True)
 
 
 @router.post("/api/runs/{run_id}/resolve", summary="Re-solve a run without some poses",
