@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: start test test-fast lint bench clean
+.PHONY: start test test-fast lint bench bench-identify bench-service bench-latency clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,8 +28,16 @@ lint: $(BIN)/.installed
 	$(BIN)/mypy robocal
 	$(BIN)/mypy backend
 
-bench: $(BIN)/.installed
+# each benchmark prints its machine, its load and its same-run baselines
+bench: bench-identify bench-service bench-latency
+
+bench-identify: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_identify.py
+
+bench-service: $(BIN)/.installed
+	$(BIN)/python benchmarks/bench_service.py
+
+bench-latency: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_run_latency.py
 
 clean:

@@ -20,6 +20,7 @@ SQLAlchemy are imported when a command runs, so `robocal --help` works without t
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import signal
 import sys
@@ -129,6 +130,13 @@ def serve(args: argparse.Namespace) -> int:
         """uvicorn's server, ending the open job event streams first when it shuts down: it
         waits for the responses in progress, and a page following a running job would
         otherwise hold Ctrl+C for the whole graceful timeout (the page reconnects)."""
+
+        async def startup(self, sockets: list[Any] | None = None) -> None:
+            await super().startup(sockets)
+            # what start-up built (imports, the library, the demo) moves to the collector's
+            # permanent generation: its full passes during requests then skip it — on a
+            # 2-core cell PC those passes were the 120–150 ms tail of GET latency
+            gc.freeze()
 
         async def shutdown(self, sockets: list[Any] | None = None) -> None:
             end_event_streams()
