@@ -18,7 +18,8 @@ are small, and on a shared 2-core machine BLAS threads only add contention noise
   (b) scaling, 50 → 100 k poses: median time, µs per pose, and peak memory per pose of one
       identification (tracemalloc, in a run of its own).
 
-Medians over repeats (CPU-bound; wall time). The header says the machine and its load.
+Medians over repeats (wall time; robocal's own at least 2000 / poses repeats, the baselines
+at least three). The header says the machine and its load.
 
     python benchmarks/bench_identify.py [--repeats 9] [--sizes 50,1000] [--scaling 50,...]
                                         [--no-scaling] [--json]
@@ -93,7 +94,9 @@ def _validation_rms(true, seed: int):
 def compare(n_poses: int, repeats: int, seed: int = 0) -> dict:
     nominal, true, data = campaign(n_poses, seed)
     identify(nominal, data)  # warm caches (imports, first allocations)
-    t_ours, res = median_time(lambda: identify(nominal, data), repeats)
+    # a short solve's time is bimodal on a shared machine (a neighbour on the sibling core):
+    # enough repeats that the median is the typical run, not the luck of nine
+    t_ours, res = median_time(lambda: identify(nominal, data), max(repeats, 2000 // n_poses))
     few = max(3, repeats // 3)
     t_minpack, _ = median_time(lambda: identify(nominal, data, solver="minpack"), few)
     t_fd, _ = median_time(lambda: identify(nominal, data, finite_differences=True), few)
@@ -117,7 +120,7 @@ def scaling(sizes: tuple[int, ...], repeats: int) -> list[dict]:
     for n in sizes:
         nominal, _, data = campaign(n)
         identify(nominal, data)
-        reps = max(1, min(repeats, int(20000 / n)))
+        reps = max(1, min(200, 20000 // n))
         t, res = median_time(lambda nominal=nominal, data=data: identify(nominal, data), reps)
         tracemalloc.start()
         identify(nominal, data)

@@ -66,10 +66,6 @@ class Residuals:
         """(N, rows) weighted residuals."""
         return self.evaluate(params)[0]
 
-    def positions(self, params: FloatArray) -> FloatArray:
-        """(N, 3) model TCP positions, mm."""
-        return positions_of(self.kernel.state(params)[0])
-
     # --- Jacobian -----------------------------------------------------------------------------
     def _chunk(self, params: FloatArray, poses: slice, cols: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(weighted residual `(rows, n)`, weighted motion Jacobian `(n_motions, rows·n)`, mix)

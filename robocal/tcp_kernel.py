@@ -138,11 +138,6 @@ class TcpKernel:
             J[nr:, 3:] = 0.0
         return A, J
 
-    def tcp(self, params: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """TCP positions `(N, 3)` mm and rotations `(N, 3, 3)` of the whole batch."""
-        A, _ = self.state(params)
-        return positions_of(A), rotations_of(A)
-
 
 def positions_of(A: FloatArray) -> FloatArray:
     """TCP positions `(n, 3)` of a state `(4, 3, n)`."""
