@@ -156,7 +156,7 @@ def execute_plan(ctx: JobContext) -> None:
         robot = planning_robot(load_robot_model(session, row.robot_id), body)
     result = plan_result(robot, body, callback=lambda f, m: ctx.should_continue(PLANNING_SHARE * f, m))
     ctx.progress(0.99, "storing the plan")
-    ctx.store_result(PlanRow, plan_id, f"plan {plan_id}", result=result, finished_at=utcnow())
+    ctx.complete(PlanRow, plan_id, f"plan {plan_id}", result=result, finished_at=utcnow())
 
 
 def plan_result(robot: Robot, body: PlanCreate, callback: ProgressCallback | None = None) -> dict[str, Any]:

@@ -252,7 +252,7 @@ def execute_run(ctx: JobContext) -> None:
                               loss=options.get("loss") or "linear", noise_mm=options.get("noise_mm"),
                               exclude=options.get("exclude_pose_ids") or (), callback=ctx.should_continue)
     ctx.progress(0.99, "storing the result")
-    ctx.store_result(RunRow, run_id, f"result of run {run_id}", result=result.as_dict(),
+    ctx.complete(RunRow, run_id, f"result of run {run_id}", result=result.as_dict(),
                      summary=ResultSummary.of(result).model_dump(), finished_at=utcnow())
 
 

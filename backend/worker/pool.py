@@ -155,12 +155,15 @@ def run_job(job_id: int, kind: str, payload: dict[str, Any], lease: str, heartbe
         return status.value if written else "lost"
 
     beat()  # at once: the dispatcher covers a cold start only until it sees this
+    # ...and it stands for the body's first report (a short solve's commit fewer: each syncs the disk)
+    state["last"] = time.monotonic()
     thread = threading.Thread(target=beat_until_done, daemon=True)
     thread.start()
     try:
         task = resolve(kind)
-        task(JobContext(job_id=job_id, kind=kind, payload=payload, session_factory=factory, report=report,
-                        lease=lease))
+        ctx = JobContext(job_id=job_id, kind=kind, payload=payload, session_factory=factory, report=report,
+                         lease=lease)
+        task(ctx)
     except Cancelled as exc:  # from a progress report or from inside a solve
         return final(JobStatus.CANCELLED, message=str(exc) or "cancelled")
     except Exception as exc:  # noqa: BLE001 — any failure of a job body is the job's failure
@@ -169,7 +172,7 @@ def run_job(job_id: int, kind: str, payload: dict[str, Any], lease: str, heartbe
     finally:
         done.set()
         thread.join(timeout=5)
-    return final(JobStatus.SUCCEEDED, message="done")
+    return JobStatus.SUCCEEDED.value if ctx.completed else final(JobStatus.SUCCEEDED, message="done")
 
 
 @dataclass

@@ -115,14 +115,22 @@ def finish(factory: sessionmaker[Session], job_id: int, status: JobStatus, *, le
     """Final status of the job while attempt `lease` owns it (a job already finished, or
     recovered from this attempt, is left as it is). Returns whether it was written."""
     with factory() as session:
-        values: dict[str, Any] = {"status": status, "finished_at": utcnow(), "message": message[:500], "error": error}
-        if status is JobStatus.SUCCEEDED:
-            values["progress"] = 1.0
-        written = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
-                                  .returning(JobRow.id)).first()
+        written = finish_in(session, job_id, status, lease=lease, message=message, error=error)
         session.commit()
-    if written is not None:
+    if written:
         notify.announce(job_id)
+    return written
+
+
+def finish_in(session: Session, job_id: int, status: JobStatus, *, lease: str, message: str = "",
+              error: str | None = None) -> bool:
+    """`finish`'s write in the caller's transaction (the caller commits, then announces), so
+    that a result and the final status become visible together. Returns whether it was written."""
+    values: dict[str, Any] = {"status": status, "finished_at": utcnow(), "message": message[:500], "error": error}
+    if status is JobStatus.SUCCEEDED:
+        values["progress"] = 1.0
+    written = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
+                              .returning(JobRow.id)).first()
     return written is not None
 
 

@@ -17,8 +17,9 @@ from robocal.identify import Cancelled
 
 from ..core.db import rowcount
 from ..errors import Conflict, NotFound
-from ..models import JobRow, PlanRow, RunRow
-from .queue import attempt_owns
+from ..models import JobRow, JobStatus, PlanRow, RunRow
+from . import notify
+from .queue import attempt_owns, finish_in
 
 # the rows a job writes its result into: keyed by their id and their `job_id`
 ResultRow = TypeVar("ResultRow", RunRow, PlanRow)
@@ -41,6 +42,7 @@ class JobContext:
     session_factory: sessionmaker[Session]
     report: Callable[[float, str], bool]
     lease: str
+    completed: bool = False  # the job's success was written with its result (`complete`)
 
     def owns_job(self) -> Exists:
         """SQL condition, true while this attempt still owns its job (running, under this
@@ -58,18 +60,26 @@ class JobContext:
             raise Conflict(f"{what} {row_id} belongs to job {row.job_id}, not to job {self.job_id}")
         return row
 
-    def store_result(self, table: type[ResultRow], row_id: int, stored: str, **values: Any) -> None:
-        """Write `values` into row `row_id` of `table`, keyed by the row and this job, and only while
-        this attempt owns the job (running, under its lease): a re-run overwrites the same row; an
-        attempt whose job was recovered, re-claimed or cancelled meanwhile stores nothing and gets
-        Conflict (`stored` names what was not stored)."""
+    def complete(self, table: type[ResultRow], row_id: int, stored: str, **values: Any) -> None:
+        """Write `values` into row `row_id` of `table` and mark the job succeeded, in one
+        transaction, keyed by the row and this job, and only while this attempt owns the job
+        (running, under its lease): a re-run overwrites the same row; an attempt whose job was
+        recovered, re-claimed or cancelled meanwhile stores nothing and gets Conflict (`stored`
+        names what was not stored). The result and the final status become visible together (a
+        reader never sees a result under a running job), with one commit. The job body's last
+        write: afterwards the attempt has nothing left to finish (`completed`)."""
         with self.session_factory() as session:
             n = rowcount(session.execute(update(table).where(table.id == row_id, table.job_id == self.job_id,
                                                              self.owns_job()).values(**values)))
+            if n and not finish_in(session, self.job_id, JobStatus.SUCCEEDED, lease=self.lease, message="done"):
+                n = 0  # cannot happen inside the transaction that just saw the lease; store nothing
+            if not n:
+                session.rollback()
+                raise Conflict(f"job {self.job_id} is no longer running under this attempt (recovered or "
+                               f"cancelled): {stored} not stored")
             session.commit()
-        if not n:
-            raise Conflict(f"job {self.job_id} is no longer running under this attempt (recovered or cancelled): "
-                           f"{stored} not stored")
+        self.completed = True
+        notify.announce(self.job_id)
 
     def progress(self, fraction: float, message: str) -> None:
         if self.report(fraction, message):

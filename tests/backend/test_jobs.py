@@ -265,8 +265,11 @@ def test_an_old_attempts_late_result_write_is_refused(client: TestClient) -> Non
     lose_and_reclaim(old.id)
     new = queue.claim(factory, "w2")
     assert (new.id, new.attempts) == (old.id, 2) and new.lease != old.lease
-    execute_run(ctx(new))
-    assert queue.finish(factory, new.id, JobStatus.SUCCEEDED, lease=new.lease) is True
+    attempt = ctx(new)
+    execute_run(attempt)
+    # the result's transaction finished the job: nothing is left for the attempt to finish
+    assert attempt.completed and queue.finish(factory, new.id, JobStatus.SUCCEEDED, lease=new.lease) is False
+    assert job(factory, new.id).status is JobStatus.SUCCEEDED
     before = snapshot()
     (stored,) = [run for run in before[0] if run[0] == run_id]
     assert stored[1] is not None and stored[2] is not None

@@ -51,7 +51,8 @@ def run_here(client: TestClient, job_id: int) -> None:
     assert claimed is not None and claimed.id == job_id and claimed.kind == "plan"
     execute_plan(JobContext(job_id=job_id, kind="plan", payload=claimed.payload, session_factory=factory,
                             report=lambda f, m: False, lease=claimed.lease))
-    assert queue.finish(factory, job_id, JobStatus.SUCCEEDED, lease=claimed.lease, message="done")
+    with factory() as s:  # the plan's result and the job's success were written together
+        assert s.get(JobRow, job_id).status is JobStatus.SUCCEEDED
 
 
 def counts(client: TestClient) -> tuple[int, int]:

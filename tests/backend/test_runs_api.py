@@ -368,8 +368,9 @@ def test_validation_on_another_robots_campaign_is_refused(client: TestClient) ->
 
 
 def test_execute_run_is_idempotent(client: TestClient) -> None:
-    """A job re-run after a lost worker overwrites the same row; an execution whose job is
-    not running (finished, or someone else's) stores nothing."""
+    """A job re-run after a lost worker stores its result on the run's own row and finishes the
+    job in the same transaction; an execution whose job is not running (finished, an old
+    attempt, someone else's) stores nothing."""
     from robocal_workbench.backend.errors import Conflict
     from robocal_workbench.backend.services.runs import execute_run
 
@@ -393,23 +394,20 @@ def test_execute_run_is_idempotent(client: TestClient) -> None:
         return JobContext(job_id=jid, kind="identify", payload=payload, session_factory=factory,
                           report=lambda f, m: False, lease=lease)
 
-    first_attempt = queue.claim(factory, "w1")
+    first_attempt = queue.claim(factory, "w1")   # lost mid-solve: it stored nothing
     assert first_attempt.id == job_id
-    execute_run(ctx(first_attempt.lease))   # stored, then the worker is lost before `finish`
     with factory() as s:
-        first = s.get(RunRow, run_id).result
         s.execute(update(JobRow).where(JobRow.id == job_id).values(heartbeat_at=utcnow() - timedelta(seconds=60)))
         s.commit()
-    assert first is not None
     assert queue.recover_stale(factory, 10) == [job_id]
     n = counts(factory)
     second = queue.claim(factory, "w2")
     assert second.attempts == 2
-    execute_run(ctx(second.lease))          # the re-run overwrites the same row
-    queue.finish(factory, job_id, JobStatus.SUCCEEDED, lease=second.lease)
+    execute_run(ctx(second.lease))          # the result and the job's success, in one transaction
     assert counts(factory) == n
     run = client.get(f"/api/runs/{run_id}").json()
-    assert run["status"] == "succeeded" and run["result"] == first
+    first = run["result"]
+    assert run["status"] == "succeeded" and first is not None
     assert first["validation"]["n_poses"] == 9   # 30 − round(0.7 · 30): the 10 late poses left out
     assert not any(p.startswith("late") for p in first["validation"]["pose_ids"])
     for lease, jid in ((second.lease, job_id), (first_attempt.lease, job_id), (second.lease, job_id + 100)):
