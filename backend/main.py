@@ -44,6 +44,7 @@ from .api.security import RequestGuard
 from .core.config import Settings
 from .core.db import make_engine, make_session_factory, migrate
 from .errors import BadInput, Conflict, NotFound, TooLarge
+from .worker import pg_channel
 from .worker.pool import WorkerPool
 
 log = logging.getLogger("robocal.api")
@@ -65,7 +66,8 @@ async def _database_unavailable(_: Request, exc: Exception) -> JSONResponse:
     """A database that stays locked past the busy timeout (or is gone) is the service being
     unavailable, not a server bug: 503 with Retry-After, and the transaction was rolled back."""
     log.warning("database unavailable: %s", exc)
-    reason = "busy (another write held it past the busy timeout)" if "locked" in str(exc) else "unavailable"
+    busy = "locked" in str(exc) or "lock timeout" in str(exc)  # SQLite's busy timeout, PostgreSQL's lock_timeout
+    reason = "busy (another write held it past the busy timeout)" if busy else "unavailable"
     return JSONResponse(status_code=503, headers={"Retry-After": "2"},
                         content={"detail": f"the database is {reason}: nothing of this request was stored; retry"})
 
@@ -103,6 +105,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         migrate(url)
         engine = make_engine(url)
         factory = make_session_factory(engine)
+        # PostgreSQL: the job notices of the other processes on the database (remote workers'
+        # progress for the event streams); nothing elsewhere
+        unlisten = pg_channel.listen(url)
         app.state.settings = settings
         app.state.engine = engine
         app.state.session_factory = factory
@@ -125,6 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if app.state.viewer is not None:
                 await asyncio.to_thread(app.state.viewer.stop)
             pool.stop()
+            unlisten()
             engine.dispose()
 
     app = FastAPI(title="robocal workbench", version="0.1.0", lifespan=lifespan,

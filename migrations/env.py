@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 
 from alembic import context
-from sqlalchemy import engine_from_config, pool
+from sqlalchemy import engine_from_config, pool, text
 
 from robocal_workbench.backend import models  # noqa: F401  (registers the tables on Base.metadata)
 from robocal_workbench.backend.core.db import Base
@@ -18,6 +18,7 @@ if not url:  # by hand: the workbench's own default database
 
     url = Settings().resolved_database_url()
 target_metadata = Base.metadata
+MIGRATION_LOCK = 0x726F626F63616C  # "robocal": the advisory lock key of a migration on PostgreSQL
 
 
 def run_migrations_offline() -> None:
@@ -31,6 +32,10 @@ def run_migrations_online() -> None:
     with connectable.connect() as connection:
         context.configure(connection=connection, target_metadata=target_metadata, render_as_batch=True)
         with context.begin_transaction():
+            if connection.dialect.name == "postgresql":
+                # several processes start on one database (a workbench and its workers): the
+                # first migrates, the others wait here and then find the schema at head
+                connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": MIGRATION_LOCK})
             context.run_migrations()
 
 

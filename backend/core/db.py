@@ -1,4 +1,5 @@
-"""Engine and session factory; SQLite gets WAL, foreign keys, a busy timeout and durable commits.
+"""Engine and session factory; SQLite gets WAL, foreign keys, a busy timeout and durable commits;
+PostgreSQL a lock timeout and connections checked before use.
 
 Schema changes only through Alembic (`migrations/`), applied at start-up by
 `migrate(url)`; `Base.metadata` carries a constraint naming convention so that the
@@ -34,6 +35,12 @@ NAMING_CONVENTION = {
 THREADPOOL_TOKENS = 40
 #: SQLite connections kept open (opened on first use), and opened beyond them for a burst
 POOL_SIZE, POOL_OVERFLOW = THREADPOOL_TOKENS, 10
+
+#: PostgreSQL connections kept open per process: a server connection is a process of its own, and
+#: many workbenches and workers share one server (its max_connections, 100 by default)
+PG_POOL_SIZE = 10
+#: how long a PostgreSQL statement waits for a lock before it fails, ms (SQLite's busy_timeout)
+PG_LOCK_TIMEOUT_MS = 10_000
 
 MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"  # shipped as a package too
 
@@ -132,6 +139,12 @@ def make_engine(url: str) -> Engine:
                                pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
+    if url.startswith("postgresql"):
+        # a lock held past the limit fails the statement (a 503, as SQLite's busy timeout does)
+        # instead of holding the request forever; pre-ping: a connection the server dropped (a
+        # restart, a network cut) is replaced at checkout, not handed to a request
+        return create_engine(url, pool_pre_ping=True, pool_size=PG_POOL_SIZE, max_overflow=POOL_OVERFLOW,
+                             connect_args={"options": f"-c lock_timeout={PG_LOCK_TIMEOUT_MS}"})
     return create_engine(url, pool_pre_ping=True)
 
 

@@ -5,7 +5,7 @@ dropped (the unique (campaign_id, pose_id) and (campaign_id, seq) indexes serve 
 by campaign). Formatting and parsing the JSON text of every value was most of a large
 upload's time; the stored values are the same floats, bit for bit.
 
-`runs.options` and `runs.result` become the last columns of their table: SQLite reads a row's
+On SQLite, `runs.options` and `runs.result` become the last columns of their table: it reads a row's
 columns in order, so a column stored after a result of megabytes (the summary, the labels, the
 times) was reached by walking the result's overflow pages, and a listing that never reads the
 result paid for it.
@@ -79,8 +79,11 @@ def upgrade() -> None:
         batch_op.drop_column('rotation')
         batch_op.alter_column('q_f8', new_column_name='q', existing_type=sa.LargeBinary(), nullable=False)
         batch_op.alter_column('rotation_f8', new_column_name='rotation', existing_type=sa.LargeBinary())
-    with op.batch_alter_table('runs', schema=None, recreate='always', partial_reordering=[RUN_COLUMNS]):
-        pass
+    if op.get_bind().dialect.name == 'sqlite':
+        # PostgreSQL keeps a large value out of its row (TOAST): the order costs it nothing, and
+        # it could only be changed by copying the table under its foreign keys
+        with op.batch_alter_table('runs', schema=None, recreate='always', partial_reordering=[RUN_COLUMNS]):
+            pass
 
 
 def downgrade() -> None:   # the runs' column order stays: it is no part of the schema
