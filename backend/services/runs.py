@@ -13,7 +13,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, ColumnElement, Select, bindparam, func, null, select
+from sqlalchemy import JSON, ColumnElement, Select, Text, bindparam, case, cast, func, literal, null, select
+from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import Session, selectinload
 
 from robocal.measure.sets import MeasurementSet
@@ -263,20 +264,32 @@ def _first(data: MeasurementSet, n: int | None) -> MeasurementSet:
 
 # --- read -----------------------------------------------------------------------------------
 @functools.cache
-def _listing(sqlite: bool, include_parameters: bool, by_robot: bool, by_campaign: bool) -> Select[Any]:
+def _listing(dialect: str, include_parameters: bool, by_robot: bool, by_campaign: bool) -> Select[Any]:
     """The SELECT of a run listing (built once per variant; the filters are bound parameters
-    `robot_id` / `campaign_id`): the columns it shows and the job's status. On SQLite the
-    database drops the excluded pose ids from the options (and counts them) and, without
-    `include_parameters`, the parameter table from the summary."""
+    `robot_id` / `campaign_id`): the columns it shows and the job's status. On SQLite and
+    PostgreSQL the database drops the excluded pose ids from the options (and counts them) and,
+    without `include_parameters`, the parameter table from the summary."""
     runs, jobs = table_of(RunRow), table_of(JobRow)
     shown = [runs.c[name] for name in RUN_COLUMNS if name != "options"]
     options: ColumnElement[Any]
     n_excluded: ColumnElement[Any]
     summary: ColumnElement[Any]
-    if sqlite:
+    if dialect == "sqlite":
         options = func.json_remove(runs.c.options, "$.exclude_pose_ids", type_=JSON).label("options")
         n_excluded = func.coalesce(func.json_array_length(runs.c.options, "$.exclude_pose_ids"), 0)
         summary = runs.c.summary if include_parameters else func.json_remove(runs.c.summary, "$.parameters", type_=JSON)
+    elif dialect == "postgresql":
+        def without(column: ColumnElement[Any], key: str) -> ColumnElement[Any]:
+            # jsonb's `-` drops a key of an object (a JSON null stays as it is); read back as JSON,
+            # the column's own type
+            value = cast(column, JSONB)
+            return cast(case((func.jsonb_typeof(value) == "object", value.op("-")(literal(key, Text))),
+                             else_=value), JSON)
+
+        options = without(runs.c.options, "exclude_pose_ids").label("options")
+        ids = runs.c.options["exclude_pose_ids"]   # absent, JSON null, or the array
+        n_excluded = case((func.json_typeof(ids) == "array", func.json_array_length(ids)), else_=0)
+        summary = runs.c.summary if include_parameters else without(runs.c.summary, "parameters")
     else:
         options, n_excluded, summary = runs.c.options, null(), runs.c.summary
     stmt = (select(*shown, options, n_excluded.label("n_excluded"), summary.label("summary"), jobs.c.status)
@@ -292,12 +305,12 @@ def list_runs(session: Session, *, robot_id: int | None = None, campaign_id: int
               include_parameters: bool = False) -> list[RunSummary]:
     """Runs, oldest first, as a listing shows them: one SELECT of the columns it shows and of
     its job's status (`_listing`); the result column is not read (its size grows with the
-    validation poses), nor, on SQLite, the excluded pose ids or, without `include_parameters`,
-    the summary's parameter table (on other databases both are dropped here). A succeeded run
+    validation poses), nor, on SQLite and PostgreSQL, the excluded pose ids or, without
+    `include_parameters`, the summary's parameter table (on other databases both are dropped here). A succeeded run
     stored without a summary (by an earlier version) is summarised from its result, read for
     it alone."""
     conn = session.connection()
-    stmt = _listing(conn.dialect.name == "sqlite", include_parameters, robot_id is not None, campaign_id is not None)
+    stmt = _listing(conn.dialect.name, include_parameters, robot_id is not None, campaign_id is not None)
     rows = conn.execute(stmt, {"robot_id": robot_id, "campaign_id": campaign_id}).all()
     unsummarised = [r.id for r in rows if r.status is JobStatus.SUCCEEDED and r.summary is None]
     results: dict[int, Any] = (dict(session.execute(select(RunRow.id, RunRow.result)
