@@ -5,10 +5,10 @@ Uploads are read by robocal's entry point for an uploaded file (`robocal.io.uplo
 shared datasets' layouts are recognised by their header) into a MeasurementSet and what was
 detected (layout, delimiter, header, units, generated ids); here they are checked against the
 campaign's robot and against the poses already stored, then inserted in one transaction with
-one bulk INSERT (on SQLite the driver's executemany over plain tuples: see `_insert`), under
-the campaign's write lock (concurrent uploads wait for each other: see `_append`). Any
-refusal leaves nothing stored. A preview runs the same reading and checks and stores
-nothing. Rows hold internal units (q rad / mm, positions mm).
+one bulk statement (SQLite: the driver's executemany over plain tuples; PostgreSQL: a binary
+COPY; see `_insert`), under the campaign's write lock (concurrent uploads wait for each other:
+see `_append`). Any refusal leaves nothing stored. A preview runs the same reading and
+checks and stores nothing. Rows hold internal units (q rad / mm, positions mm).
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from typing import IO, Any
 
 import numpy as np
 from sqlalchemy import func, insert, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.engine import Connection
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
 from robocal.io.csvtable import named_text
@@ -194,11 +195,15 @@ def _row_bytes(values: np.ndarray) -> list[bytes]:
 
 
 def _insert(session: Session, columns: dict[str, list[Any]]) -> None:
-    """Insert the rows of `columns` (see `_columns`) in one executemany. SQLite: the driver's
-    executemany over plain tuples (SQLAlchemy's bind processing of a dict per row was most of
-    a large upload's insert time); other databases: a Core INSERT of a dict per row."""
+    """Insert the rows of `columns` (see `_columns`) in one bulk statement, inside the session's
+    transaction. SQLite: the driver's executemany over plain tuples (SQLAlchemy's bind processing
+    of a dict per row was most of a large upload's insert time). PostgreSQL: psycopg's binary
+    COPY (`_copy`); other databases: a Core INSERT of a dict per row."""
     table = table_of(MeasurementRow)
     conn = session.connection()
+    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
+        _copy(conn, columns)
+        return
     if conn.dialect.name != "sqlite":
         keys = list(columns)
         rows = [dict(zip(keys, row, strict=True)) for row in zip(*columns.values(), strict=True)]
@@ -207,6 +212,34 @@ def _insert(session: Session, columns: dict[str, list[Any]]) -> None:
     compiled = insert(table).compile(dialect=conn.dialect, column_keys=list(columns))
     assert compiled.positiontup is not None, "SQLite binds parameters by position"
     conn.exec_driver_sql(str(compiled), list(zip(*(columns[k] for k in compiled.positiontup), strict=True)))
+
+
+#: the PostgreSQL type of each measurement column `_columns` fills, for a binary COPY
+_COPY_TYPES = {"campaign_id": "int4", "seq": "int4", "pose_id": "varchar", "q": "bytea", "x": "float8",
+               "y": "float8", "z": "float8", "rotation": "bytea", "weight": "float8", "cycle": "int4",
+               "target": "int4"}
+
+
+def _copy(conn: Connection, columns: dict[str, list[Any]]) -> None:
+    """The rows of `columns` by `COPY … FROM STDIN (FORMAT BINARY)` on the connection's own
+    driver connection, so in the session's transaction (a refused upload leaves nothing).
+    Measured on 100k rows: about 3x faster than a Core INSERT of a dict per row (1.1 s against
+    2.9-3.8 s, most of it the service's CPU); the binary form takes under a third of the text
+    form's CPU (no float formatting) in the same wall time. A refusal by the database (the
+    unique pose ids) is raised as SQLAlchemy raises it for an INSERT (`IntegrityError`, …), so
+    the callers handle both paths alike."""
+    import psycopg
+
+    sql = f"COPY measurements ({', '.join(columns)}) FROM STDIN (FORMAT BINARY)"
+    driver = conn.connection.driver_connection
+    assert isinstance(driver, psycopg.Connection), "the psycopg dialect's driver connection"
+    try:
+        with driver.cursor() as cursor, cursor.copy(sql) as copy:
+            copy.set_types([_COPY_TYPES[k] for k in columns])
+            for row in zip(*columns.values(), strict=True):
+                copy.write_row(row)
+    except psycopg.Error as exc:
+        raise DBAPIError.instance(sql, None, exc, psycopg.Error, dialect=conn.dialect) from exc
 
 
 def _kind_refusal(campaign_id: int, n_stored: int, has_orientation: bool, mset: MeasurementSet,
