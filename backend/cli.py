@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
+import os
 import signal
 import sys
 import threading
@@ -29,6 +30,9 @@ from pathlib import Path
 from typing import Any
 
 log = logging.getLogger("robocal.service")
+
+#: `robocal worker --alive-file`: touched while the last database round trip is younger than this
+ALIVE_WITHIN_S = 30.0
 
 _SERVICE_HINT = "the workbench needs the service extra: pip install 'robocal[service]'"
 _SERVICE_MODULES = {"fastapi", "starlette", "uvicorn", "sqlalchemy", "alembic", "pydantic", "pydantic_settings",
@@ -70,6 +74,10 @@ def register_worker(subparsers: argparse._SubParsersAction[argparse.ArgumentPars
     p.add_argument("--processes", type=int, default=None,
                    help="solver processes (default ROBOCAL_WORKERS, or 1 when that is 0)")
     p.add_argument("--data-dir", default=None, help="directory of the SQLite database (env ROBOCAL_DATA_DIR)")
+    p.add_argument("--alive-file", default=os.environ.get("ROBOCAL_WORKER_ALIVE_FILE") or None, metavar="PATH",
+                   help="touch PATH every few seconds while the worker is healthy (its dispatcher runs and its "
+                        f"last database round trip is under {ALIVE_WITHIN_S:g} s old), for a container's "
+                        "healthcheck (env ROBOCAL_WORKER_ALIVE_FILE)")
     p.set_defaults(func=worker)
 
 
@@ -179,12 +187,17 @@ def worker(args: argparse.Namespace) -> int:
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    alive = Path(args.alive_file) if args.alive_file else None
     try:
         pool.start()
         print(f"robocal worker {pool.worker_id}: {processes} solver process{'es' if processes != 1 else ''} "
               f"on {engine.url.render_as_string(hide_password=True)}", file=sys.stderr, flush=True)
         while not stop.wait(0.5):
-            pass
+            if not pool.dispatching():
+                log.error("worker: the dispatcher stopped; exiting")
+                return 3
+            if alive is not None and pool.healthy(ALIVE_WITHIN_S):
+                alive.touch()
     finally:
         pool.stop()
         engine.dispose()

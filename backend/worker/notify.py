@@ -92,11 +92,11 @@ def _drop_pending(session: Session) -> None:
 
 # --- from the solver processes --------------------------------------------------------------
 
-def _encode(job_id: int, claimable: bool) -> bytes:
+def encode(job_id: int, claimable: bool) -> bytes:
     return f"{job_id} {int(claimable)}".encode("ascii")
 
 
-def _decode(data: bytes) -> tuple[int, bool] | None:
+def decode(data: bytes) -> tuple[int, bool] | None:
     try:
         job, flag = data.decode("ascii").split()
         return int(job), flag == "1"
@@ -142,7 +142,7 @@ class Relay:
                 return
             if self._closing.is_set():
                 return
-            notice = _decode(data)
+            notice = decode(data)
             if notice is not None:
                 announce(notice[0], claimable=notice[1])
 
@@ -175,6 +175,6 @@ def forward_to(address: str | None) -> None:
         if os.getpid() != pid:  # a forked child of the solver has no business here
             return
         with contextlib.suppress(OSError):
-            sock.sendto(_encode(job_id, claimable), address)
+            sock.sendto(encode(job_id, claimable), address)
 
     subscribe(send)

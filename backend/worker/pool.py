@@ -29,7 +29,9 @@ exits instead of lingering as an orphan; its job is recovered after restart.
 
 Pickup is pushed: an enqueue in this process (a request of the `robocal serve` the pool runs
 in) wakes the dispatcher once its transaction commits, and so does a finished attempt (a free
-solver process) — the 0.1 s poll of the queue remains for jobs enqueued by other processes.
+solver process); on PostgreSQL every process on the database hears of it (`pg_channel`: a
+`robocal worker` on another machine claims at once) — the poll of the queue remains for
+notices lost (0.1 s; 1 s where the database notifies).
 The solvers' progress and final writes reach this process's listeners (the event streams of
 `GET /api/jobs/{id}/events`) as datagrams through a `notify.Relay`.
 
@@ -58,6 +60,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 from robocal.identify import Cancelled
@@ -65,7 +68,7 @@ from robocal.identify import Cancelled
 from ..core.config import Settings
 from ..core.db import make_engine, make_session_factory, utcnow
 from ..models import JobRow, JobStatus
-from . import notify, queue
+from . import notify, pg_channel, queue
 from .tasks import JobContext, resolve
 
 log = logging.getLogger("robocal.worker")
@@ -166,13 +169,26 @@ def run_job(job_id: int, kind: str, payload: dict[str, Any], lease: str, heartbe
         task(ctx)
     except Cancelled as exc:  # from a progress report or from inside a solve
         return final(JobStatus.CANCELLED, message=str(exc) or "cancelled")
+    except DBAPIError as exc:
+        if not exc.connection_invalidated:
+            return final(JobStatus.FAILED, message="failed", error=_detail(exc))
+        # the database went away under the attempt (a restart, a network cut): no fault of the
+        # job's — count the attempt as lost, as a dead solver's; should the database not answer
+        # yet, the job goes stale and is recovered all the same. Its result was not committed.
+        log.warning("job %s: the database connection was lost: %s", job_id, exc)
+        with contextlib.suppress(Exception):
+            queue.recover(factory, job_id, lease=lease, why=f"its database connection was lost ({exc.orig!r})")
+        return "lost"
     except Exception as exc:  # noqa: BLE001 — any failure of a job body is the job's failure
-        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-        return final(JobStatus.FAILED, message="failed", error=detail)
+        return final(JobStatus.FAILED, message="failed", error=_detail(exc))
     finally:
         done.set()
         thread.join(timeout=5)
     return JobStatus.SUCCEEDED.value if ctx.completed else final(JobStatus.SUCCEEDED, message="done")
+
+
+def _detail(exc: BaseException) -> str:
+    return "".join(traceback.format_exception_only(type(exc), exc)).strip()
 
 
 @dataclass
@@ -199,6 +215,9 @@ class WorkerPool:
     # the dispatcher's poll of the queue, for jobs this process is not told about (enqueued by
     # another process on the same database)
     poll_seconds: float = 0.1
+    # ...and where the database tells every process (PostgreSQL's NOTIFY: `pg_channel`), the poll
+    # is only the fallback for a lost notice: N idle workers then claim N times a second, not 10 N
+    notified_poll_seconds: float = 1.0
 
     def __init__(self, settings: Settings, factory: sessionmaker[Session], *, processes: int | None = None) -> None:
         self.settings = settings
@@ -212,12 +231,19 @@ class WorkerPool:
         self._wake = threading.Event()  # set: the dispatcher looks at the queue now
         self._relay: notify.Relay | None = None
         self._unsubscribe: Callable[[], None] | None = None
+        self._last_round_trip = time.monotonic()  # the dispatcher's last pass that reached the database
+        self._poll = self.poll_seconds
+        self._unlisten: Callable[[], None] | None = None
 
     def start(self) -> None:
         if self.processes <= 0:
             return
         self._relay = notify.Relay()
         self._unsubscribe = notify.subscribe(self._on_notice)
+        url = self.settings.resolved_database_url()
+        self._unlisten = pg_channel.listen(url)
+        if pg_channel.listening(url):
+            self._poll = max(self.poll_seconds, self.notified_poll_seconds)
         self._executor = self._new_executor()
         queue.recover_stale(self.factory, self.settings.stale_after_seconds)
         self._thread = threading.Thread(target=self._loop, name="robocal-dispatcher", daemon=True)
@@ -351,6 +377,7 @@ class WorkerPool:
                     self._watch()
                 if len(self._held) < self.processes:
                     job = queue.claim(self.factory, self.worker_id)
+                    self._last_round_trip = time.monotonic()
                     if job is not None:
                         self._submit(job)
                         continue
@@ -359,15 +386,28 @@ class WorkerPool:
                     recovered = queue.recover_stale(self.factory, self.settings.stale_after_seconds)
                     if recovered:
                         log.warning("recovered stale jobs %s", recovered)
-            except Exception:  # keep dispatching; the database may be busy
+                self._last_round_trip = time.monotonic()
+            except Exception:  # keep dispatching: the database may be busy, or gone for a while (a
+                # restart, a network cut): the engine's pre-ping reconnects once it answers again;
+                # meanwhile the solvers' writes fail and their jobs go stale — none is written twice
                 log.exception("dispatcher error")
-            self._wake.wait(self.poll_seconds)
+            self._wake.wait(self._poll)
+
+    def dispatching(self) -> bool:
+        """Whether the dispatcher thread runs (it ends only with `stop`)."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def healthy(self, within_seconds: float) -> bool:
+        """The dispatcher runs and reached the database in its last `within_seconds`."""
+        return self.dispatching() and time.monotonic() - self._last_round_trip < within_seconds
 
     def stop(self, timeout: float = 10.0) -> None:
         self._stop.set()
         self._wake.set()
         if self._unsubscribe is not None:
             self._unsubscribe()
+        if self._unlisten is not None:
+            self._unlisten()
         if self._thread is not None:
             self._thread.join(timeout=timeout)
         if self._executor is not None:

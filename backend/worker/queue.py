@@ -19,7 +19,9 @@
   its own ids), so running it twice stores it once;
 * notices: every committed change of a job's status or progress is announced (`notify`) —
   an enqueue or a cancel once its transaction commits — so that the dispatcher claims a new
-  job at once and an event stream sends the change at once; the row stays the truth.
+  job at once and an event stream sends the change at once; on PostgreSQL the same notice is
+  published to every process on the database, on other machines too, with the write's own
+  transaction (`pg_channel`); the row stays the truth.
 """
 
 from __future__ import annotations
@@ -32,9 +34,9 @@ from typing import Any
 from sqlalchemy import ColumnElement, and_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from ..core.db import rowcount, utcnow
+from ..core.db import utcnow
 from ..models import JobRow, JobStatus
-from . import notify
+from . import notify, pg_channel
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ def enqueue(session: Session, *, kind: str, payload: dict[str, Any], max_attempt
     session.add(job)
     session.flush()
     notify.announce_after_commit(session, job.id, claimable=True)
+    pg_channel.publish(session, job.id, claimable=True)
     return job
 
 
@@ -81,6 +84,8 @@ def claim(factory: sessionmaker[Session], worker_id: str) -> ClaimedJob | None:
             .returning(JobRow.id, JobRow.kind, JobRow.payload, JobRow.attempts, JobRow.lease)
         )
         row = session.execute(stmt).first()
+        if row is not None:
+            pg_channel.publish(session, int(row.id))
         session.commit()
     if row is None:
         return None
@@ -104,9 +109,12 @@ def heartbeat(factory: sessionmaker[Session], job_id: int, *, lease: str, progre
     with factory() as session:
         row = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
                               .returning(JobRow.cancel_requested)).first()
+        shown = row is not None and (progress is not None or message is not None)  # a plain beat shows nothing
+        if shown:
+            pg_channel.publish(session, job_id)
         session.commit()
-    if row is not None and (progress is not None or message is not None):
-        notify.announce(job_id)  # a plain beat changes nothing a reader shows
+    if shown:
+        notify.announce(job_id)
     return row is None or bool(row.cancel_requested)
 
 
@@ -131,6 +139,8 @@ def finish_in(session: Session, job_id: int, status: JobStatus, *, lease: str, m
         values["progress"] = 1.0
     written = session.execute(update(JobRow).where(attempt_owns(job_id, lease)).values(**values)
                               .returning(JobRow.id)).first()
+    if written is not None:
+        pg_channel.publish(session, job_id)
     return written is not None
 
 
@@ -148,6 +158,7 @@ def request_cancel(session: Session, job_id: int) -> JobRow | None:
         job.cancel_requested = True
         job.message = "cancel requested"
     notify.announce_after_commit(session, job_id)
+    pg_channel.publish(session, job_id)
     return job
 
 
@@ -164,6 +175,8 @@ def _lose_attempt(session: Session, job: JobRow, why: str) -> bool:
     values.update(worker_id=None, lease=None, solver_pid=None)
     written = session.execute(update(JobRow).where(attempt_owns(job.id, job.lease)).values(**values)
                               .returning(JobRow.id)).first()
+    if written is not None:
+        pg_channel.publish(session, job.id, claimable=True)
     return written is not None
 
 
@@ -202,6 +215,7 @@ def requeue(factory: sessionmaker[Session], job_id: int, *, lease: str,
         session.execute(update(JobRow).where(attempt_owns(job_id, lease))
                         .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
                                 message=message[:500], attempts=JobRow.attempts - 1))
+        pg_channel.publish(session, job_id, claimable=True)
         session.commit()
     notify.announce(job_id, claimable=True)
 
@@ -209,11 +223,15 @@ def requeue(factory: sessionmaker[Session], job_id: int, *, lease: str,
 def requeue_own(factory: sessionmaker[Session], worker_id: str) -> int:
     """On a clean shutdown, hand this worker's running jobs back to the queue."""
     with factory() as session:
-        res = session.execute(update(JobRow).where(JobRow.status == JobStatus.RUNNING, JobRow.worker_id == worker_id)
-                              .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
-                                      message="re-queued at shutdown", attempts=JobRow.attempts - 1))
+        handed = session.scalars(update(JobRow).where(JobRow.status == JobStatus.RUNNING,
+                                                      JobRow.worker_id == worker_id)
+                                 .values(status=JobStatus.QUEUED, worker_id=None, lease=None, solver_pid=None,
+                                         message="re-queued at shutdown", attempts=JobRow.attempts - 1)
+                                 .returning(JobRow.id)).all()
+        for job_id in handed:   # another worker may take them at once
+            pg_channel.publish(session, job_id, claimable=True)
         session.commit()
-        return rowcount(res)
+        return len(handed)
 
 
 def as_aware(dt: datetime | None) -> datetime | None:
