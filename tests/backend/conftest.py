@@ -1,9 +1,20 @@
-"""Fixtures for the service tests: an app on a real SQLite file in a temporary directory."""
+"""Fixtures for the service tests: an app on a real database — a SQLite file in a temporary
+directory, and the same test again on a real PostgreSQL server.
+
+Every test here runs once per database in `DATABASES` (the parameter `database`), unless it is
+marked `@pytest.mark.databases("sqlite")` (a test about SQLite itself, or one that uses no
+database). On PostgreSQL each data directory a test names gets its own database, copied from a
+migrated template, as each gets its own SQLite file (`Database.url_for`); the server is one
+throw-away cluster for the whole session (`tests/pg_server.py`). Without PostgreSQL's server
+binaries those runs are skipped, or fail when ROBOCAL_REQUIRE_POSTGRES=1 (CI).
+"""
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -14,7 +25,95 @@ from robocal_workbench.backend.core.config import Settings
 from robocal_workbench.backend.main import create_app
 from robocal_workbench.backend.models import CampaignRow, JobRow, MeasurementRow, RobotRow, RunRow
 
+from ..pg_server import PostgresServer, start_server
+
 TABLES = (RobotRow, CampaignRow, MeasurementRow, JobRow, RunRow)
+DATABASES = ("sqlite", "postgresql")
+
+
+@dataclass
+class Database:
+    """The database of one test: its kind, and on PostgreSQL the databases it handed out."""
+
+    name: str
+    server: PostgresServer | None = None
+    _made: dict[Path, str] = field(default_factory=dict)
+
+    def url_for(self, data_dir: Path, *, copy_of: str | None = None) -> str:
+        """The database URL of an app whose data directory is `data_dir` (the same one each time);
+        on PostgreSQL a new database is made at the first call, a copy of the database named
+        `copy_of` if given (its SQLite counterpart: a copied data directory)."""
+        if self.server is None:
+            return f"sqlite:///{(Path(data_dir) / 'robocal.db').resolve()}"
+        key = Path(data_dir).resolve()
+        if key not in self._made:
+            self._made[key] = self.server.new_database() if copy_of is None else self.server.new_database(
+                template=copy_of)
+        return self.server.url(self._made[key])
+
+    def empty_url(self, path: Path) -> str:
+        """A URL of a database with no table yet (the migrations' own tests); SQLite: the file `path`."""
+        if self.server is None:
+            return f"sqlite:///{Path(path).resolve()}"
+        name = self.server.empty_database()
+        self._made[Path(path).resolve()] = name
+        return self.server.url(name)
+
+    def env_for(self, data_dir: Path) -> dict[str, str]:
+        """The environment that points a `robocal` subprocess on `data_dir` at this test's database
+        (nothing on SQLite: the data directory holds its file)."""
+        return {} if self.server is None else {"ROBOCAL_DATABASE_URL": self.url_for(data_dir)}
+
+    def drop(self) -> None:
+        if self.server is not None:
+            for name in self._made.values():
+                self.server.drop_database(name)
+        self._made.clear()
+
+
+_current: Database | None = None  # the running test's (make_settings reads it)
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "database" in metafunc.fixturenames:
+        marker = metafunc.definition.get_closest_marker("databases")
+        names = marker.args if marker else DATABASES
+        unknown = set(names) - set(DATABASES)
+        assert not unknown, f"{metafunc.definition.nodeid}: unknown databases {sorted(unknown)}"
+        metafunc.parametrize("database", names, indirect=True)
+
+
+@pytest.fixture(scope="session")
+def pg_server() -> Iterator[PostgresServer]:
+    try:
+        server = start_server()
+    except RuntimeError as exc:
+        if os.environ.get("ROBOCAL_REQUIRE_POSTGRES") == "1":
+            pytest.fail(f"PostgreSQL is required here (ROBOCAL_REQUIRE_POSTGRES=1): {exc}")
+        pytest.skip(f"no PostgreSQL server: {exc}")
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(autouse=True)
+def database(request: pytest.FixtureRequest) -> Iterator[Database]:
+    """This test's database (see the module docstring); `make_settings` uses it."""
+    global _current
+    name = getattr(request, "param", "sqlite")
+    db = Database(name, request.getfixturevalue("pg_server") if name == "postgresql" else None)
+    _current = db
+    try:
+        yield db
+    finally:
+        _current = None
+        db.drop()
+
+
+def current_database() -> Database:
+    """The running test's database (SQLite outside the service tests)."""
+    return _current if _current is not None else Database("sqlite")
 
 
 def make_settings(tmp_path: Path, **overrides) -> Settings:
@@ -22,6 +121,8 @@ def make_settings(tmp_path: Path, **overrides) -> Settings:
     base = dict(data_dir=tmp_path / "data", workers=0, seed_demo=False, heartbeat_seconds=0.2,
                 stale_after_seconds=2.0, viewer=False, allowed_hosts=["testserver"])
     base.update(overrides)
+    if "database_url" not in overrides and _current is not None and _current.server is not None:
+        base["database_url"] = _current.url_for(Path(base["data_dir"]))
     return Settings(**base)
 
 

@@ -2,7 +2,8 @@
 
 * A 100k-row tracker CSV is stored whole, each value the float the library read, bit for bit;
   a bad row at its very end is refused by its line and column with nothing stored; a pose id
-  already stored, or over the length limit, refuses the whole upload.
+  already stored, twice in the file, or over the length limit, refuses the whole upload, with
+  the same answer on SQLite (one executemany) and PostgreSQL (one binary COPY).
 * Joints and rotations are stored as float64 arrays (`FloatArray`), read back exactly through
   the ORM, the listing pages and the bulk readers; a position-only pose has no rotation (NULL).
 * The 0010 migration turns the JSON text of the rows stored before it into those arrays (the
@@ -33,9 +34,10 @@ from robocal.library import load_robot
 from robocal.measure.virtual import measure_exact, sample_joints
 from robocal_workbench.backend.core.db import MIGRATIONS_DIR, FloatArray, float_rows, make_engine
 from robocal_workbench.backend.models import CampaignRow, MeasurementRow
+from robocal_workbench.backend.services import uploads
 from robocal_workbench.backend.services.campaigns import cycle_measurements, load_measurements
 
-from .conftest import stored_state
+from .conftest import Database, stored_state
 
 UR5 = load_robot("ur5").with_frames(tool={"z": 31.0})
 BEFORE = "e2f7a9c3d481"   # the revision before measurements held float arrays
@@ -64,7 +66,26 @@ def post_csv(client: TestClient, cid: int, content: bytes, name: str = "grid.csv
     return client.post(f"/api/campaigns/{cid}/measurements", files={"file": (name, content, "text/csv")})
 
 
-def test_a_100k_row_upload_is_stored_whole_bit_for_bit(client: TestClient) -> None:
+@pytest.fixture
+def copies(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The row count of each COPY the uploads run (PostgreSQL's insert path; none on SQLite)."""
+    seen: list[int] = []
+    real = uploads._copy
+
+    def spy(conn, columns):
+        seen.append(len(columns["seq"]))
+        real(conn, columns)
+
+    monkeypatch.setattr(uploads, "_copy", spy)
+    return seen
+
+
+def stored_kind(database: Database) -> tuple[str, str]:
+    """The SQL of a stored value's type on this database, and the type a `FloatArray` has there."""
+    return ("typeof(q)", "blob") if database.name == "sqlite" else ("pg_typeof(q)::text", "bytea")
+
+
+def test_a_100k_row_upload_is_stored_whole_bit_for_bit(client: TestClient, database: Database) -> None:
     content = tracker_csv(100_000)
     expected = read_tracker_grid(content)
     cid = new_campaign(client)
@@ -73,14 +94,15 @@ def test_a_100k_row_upload_is_stored_whole_bit_for_bit(client: TestClient) -> No
     assert r.json()["added"] == 100_000 and r.json()["campaign"]["n_poses"] == 100_000
     with client.app.state.session_factory() as s:
         got = load_measurements(s, cid)
-        raw = s.execute(text("SELECT q, typeof(q), rotation FROM measurements WHERE campaign_id = :c ORDER BY seq "
+        type_sql, stored_type = stored_kind(database)
+        raw = s.execute(text(f"SELECT q, {type_sql}, rotation FROM measurements WHERE campaign_id = :c ORDER BY seq "
                              "LIMIT 3"), {"c": cid}).all()
     assert_array_equal(got.q, expected.q)              # the very floats the library read
     assert_array_equal(got.position, expected.position)
     assert_array_equal(got.ids, expected.ids)
     assert got.rotation is None
     for (q, kind, rotation), q_read in zip(raw, expected.q[:3], strict=True):
-        assert kind == "blob" and len(q) == 6 * 8 and rotation is None
+        assert kind == stored_type and len(q) == 6 * 8 and rotation is None
         assert struct.unpack("<6d", q) == tuple(q_read)
     page = client.get(f"/api/campaigns/{cid}/measurements", params={"after_seq": 99_997}).json()
     assert [m["seq"] for m in page["items"]] == [99_998, 99_999] and page["next_after_seq"] is None
@@ -102,7 +124,8 @@ def test_a_bad_row_at_the_end_of_a_large_file_stores_nothing(client: TestClient)
     assert stored_state(client) == before
 
 
-def test_an_id_already_stored_refuses_the_whole_large_upload(client: TestClient) -> None:
+def test_an_id_already_stored_refuses_the_whole_large_upload(client: TestClient, database: Database,
+                                                            copies: list[int]) -> None:
     cid = new_campaign(client)
     assert post_csv(client, cid, tracker_csv(3, seed=3), "first.csv").status_code == 201   # ids 0, 1, 2
     before = stored_state(client)
@@ -112,6 +135,31 @@ def test_an_id_already_stored_refuses_the_whole_large_upload(client: TestClient)
     assert r.json()["detail"].startswith("second.csv: 1 pose id(s) already stored in campaign")
     assert "'2' (data row 3)" in r.json()["detail"]
     assert stored_state(client) == before
+    # PostgreSQL: the unique constraint refused the COPY itself (SQLite: its executemany)
+    assert copies == ([] if database.name == "sqlite" else [3, 40_000])
+
+
+def test_duplicate_ids_in_a_large_upload_or_against_stored_poses_get_the_same_answer_on_every_database(
+        client: TestClient, database: Database, copies: list[int]) -> None:
+    cid = new_campaign(client)
+    assert post_csv(client, cid, tracker_csv(100, seed=9), "first.csv").status_code == 201
+    before = stored_state(client)
+    lines = tracker_csv(60_000, seed=10).decode().splitlines()
+    lines = [lines[0]] + [f"{k + 100}," + line.split(",", 1)[1] for k, line in enumerate(lines[1:])]  # ids 100…
+    twice = lines.copy()
+    twice[-1] = "150," + twice[-1].split(",", 1)[1]          # id 150 again, in the last data row
+    r = post_csv(client, cid, ("\n".join(twice) + "\n").encode(), "twice.csv")
+    assert r.status_code == 422, r.text[:300]
+    assert r.json()["detail"] == ("twice.csv: line 60001, column 'step_order': duplicate pose ids: '150' on "
+                                  "lines 52, 60001")   # refused by the reading, before any insert
+    stored = lines.copy()
+    stored[30_000], stored[-1] = "7," + stored[30_000].split(",", 1)[1], "99," + stored[-1].split(",", 1)[1]
+    r = post_csv(client, cid, ("\n".join(stored) + "\n").encode(), "stored.csv")
+    assert r.status_code == 422, r.text[:300]
+    assert r.json()["detail"] == (f"stored.csv: 2 pose id(s) already stored in campaign {cid} by an earlier upload: "
+                                  "'7' (data row 30000), '99' (data row 60000); pose ids must be unique in a campaign")
+    assert stored_state(client) == before
+    assert copies == ([] if database.name == "sqlite" else [100, 60_000])   # the second refused by its COPY
 
 
 def test_a_pose_id_over_the_length_limit_is_refused_by_its_row(client: TestClient) -> None:
@@ -152,6 +200,7 @@ def test_rotations_are_stored_exactly_and_read_back_by_every_reader(client: Test
     assert [m["rotation"] for m in page] == [R.ravel().tolist() for R in expected.rotation[:3]]
 
 
+@pytest.mark.databases("sqlite")  # the column type's own conversions: no database
 def test_float_array_round_trips_and_bulk_decoding_checks_widths() -> None:
     column = FloatArray()
     values = [0.1, -2.5e-300, 1e308, -0.0, 3.0]
@@ -173,8 +222,8 @@ def _config(url: str) -> Config:
     return cfg
 
 
-def test_the_migration_turns_stored_json_into_the_same_floats_and_back(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'old.db'}"
+def test_the_migration_turns_stored_json_into_the_same_floats_and_back(tmp_path: Path, database: Database) -> None:
+    url = database.empty_url(tmp_path / "old.db")
     cfg = _config(url)
     command.upgrade(cfg, BEFORE)
     rng = np.random.default_rng(5)
@@ -184,10 +233,10 @@ def test_the_migration_turns_stored_json_into_the_same_floats_and_back(tmp_path:
     try:
         with engine.begin() as conn:
             conn.execute(text("INSERT INTO robots (id, name, convention, n_joints, spec, source, locked, version, "
-                              "created_at) VALUES (1, 'r', 'dh', 6, '{}', 'test', 0, 1, '2026-01-01')"))
+                              "created_at) VALUES (1, 'r', 'dh', 6, '{}', 'test', false, 1, '2026-01-01')"))
             conn.execute(text("INSERT INTO campaigns (id, name, robot_id, instrument, frame_notes, status, n_poses, "
                               "has_orientation, units, meta, created_at) VALUES (1, 'c', 1, 'laser_tracker', '', "
-                              "'open', 25003, 0, '{}', '{}', '2026-01-01')"))
+                              "'open', 25003, false, '{}', '{}', '2026-01-01')"))
             rows = [{"seq": k, "pose": f"p{k}", "q": json.dumps(q[k].tolist()),
                      "rotation": "null" if k % 2 else json.dumps(rotation[k].tolist())} for k in range(len(q))]
             conn.execute(text("INSERT INTO measurements (campaign_id, seq, pose_id, q, x, y, z, rotation) "
@@ -201,9 +250,10 @@ def test_the_migration_turns_stored_json_into_the_same_floats_and_back(tmp_path:
         assert all(r is None for _, r in blobs[1::2])
         assert_array_equal(float_rows([r for _, r in blobs[0::2]]), rotation[0::2])
         assert "ix_measurements_campaign_id" not in indexes
-        with engine.connect() as conn:   # SQLite reads a row's columns in order: the big ones last
-            run_columns = [c["name"] for c in inspect(conn).get_columns("runs")]
-        assert run_columns[-2:] == ["options", "result"], run_columns
+        if database.name == "sqlite":   # SQLite reads a row's columns in order: the big ones last (PostgreSQL: TOAST)
+            with engine.connect() as conn:
+                run_columns = [c["name"] for c in inspect(conn).get_columns("runs")]
+            assert run_columns[-2:] == ["options", "result"], run_columns
         with engine.connect() as conn, Session(conn) as s:   # the ORM reads the converted rows
             first = s.scalars(select(MeasurementRow).order_by(MeasurementRow.seq).limit(2)).all()
         assert first[0].q == q[0].tolist() and first[0].rotation == rotation[0].tolist()

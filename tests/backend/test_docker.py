@@ -28,6 +28,8 @@ import httpx
 import pytest
 import yaml
 
+pytestmark = pytest.mark.databases("sqlite")  # no database: the container recipe
+
 REPO = Path(__file__).resolve().parents[2]
 DOCKERFILE = REPO / "docker" / "Dockerfile"
 COMPOSE = REPO / "docker" / "compose.yaml"

@@ -35,7 +35,7 @@ from robocal_workbench.backend.models import JobRow, JobStatus, RunRow
 from robocal_workbench.backend.worker import queue
 from robocal_workbench.backend.worker.tasks import JobContext, resolve
 
-from .conftest import make_settings
+from .conftest import Database, make_settings
 
 StartApp = Callable[..., TestClient]
 Template = tuple[Path, dict[str, int]]
@@ -47,10 +47,20 @@ MARGIN = 2.0     # dispatcher polling (0.2 s) plus a loaded 2-core machine
 
 
 @pytest.fixture(scope="module")
-def template(tmp_path_factory: pytest.TempPathFactory) -> Template:
-    """A data directory with a UR5, two simulated 50k-pose tracker campaigns and a 200-pose one."""
-    root = tmp_path_factory.mktemp("faults")
-    with TestClient(create_app(make_settings(root))) as client:
+def templates(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Template]:
+    """The templates built so far, one per database kind (see `template`)."""
+    return {}
+
+
+@pytest.fixture
+def template(templates: dict[str, Template], database: Database, tmp_path_factory: pytest.TempPathFactory) -> Template:
+    """A data directory (on PostgreSQL: a database, named by the path) with a UR5, two simulated
+    50k-pose tracker campaigns and a 200-pose one — built once per module and database kind."""
+    if database.name in templates:
+        return templates[database.name]
+    root = tmp_path_factory.mktemp(f"faults-{database.name}")
+    overrides = {} if database.server is None else {"database_url": database.server.url(database.server.new_database())}
+    with TestClient(create_app(make_settings(root, **overrides))) as client:
         factory = client.app.state.session_factory
         robot_id = client.post("/api/robots", json={"builtin": "ur5"}).json()["id"]
         ids = {"robot": robot_id}
@@ -65,16 +75,21 @@ def template(tmp_path_factory: pytest.TempPathFactory) -> Template:
                                              session_factory=factory, report=lambda f, m: False,
                                              lease=claimed.lease))
             assert queue.finish(factory, claimed.id, JobStatus.SUCCEEDED, lease=claimed.lease)
-    return root / "data", ids
+    where = Path(overrides["database_url"]) if overrides else root / "data"
+    templates[database.name] = (where, ids)
+    return templates[database.name]
 
 
 @pytest.fixture
-def app_with(tmp_path: Path, template: Template) -> Iterator[StartApp]:
+def app_with(tmp_path: Path, template: Template, database: Database) -> Iterator[StartApp]:
     """Start the app (one solver process) on a copy of the template, with settings overrides."""
     clients: list[TestClient] = []
 
     def start(**overrides: float) -> TestClient:
-        shutil.copytree(template[0], tmp_path / "data")
+        if database.server is None:
+            shutil.copytree(template[0], tmp_path / "data")
+        else:   # the template database, copied by the server (the template's URL ends in its name)
+            database.url_for(tmp_path / "data", copy_of=template[0].name)
         client = TestClient(create_app(make_settings(tmp_path, workers=1, **overrides)))
         client.__enter__()
         clients.append(client)

@@ -1,5 +1,6 @@
-"""The schema comes only from Alembic: `upgrade head` on an empty SQLite file must give exactly
-the ORM models' schema, and every connection `make_engine` hands out carries the pragmas the
+"""The schema comes only from Alembic: `upgrade head` on an empty database (a SQLite file, a
+PostgreSQL database) must give exactly the ORM models' schema, the downgrade to base and the
+upgrade again must work on both, and every connection `make_engine` hands out carries the pragmas the
 service relies on (WAL for concurrent readers during a solve, enforced foreign keys, a busy
 timeout instead of 'database is locked', synchronous=FULL so that a commit is on disk when the
 answer leaves)."""
@@ -23,7 +24,9 @@ from robocal.io.robot_file import robot_from_dict, robot_to_dict
 from robocal.library import load_robot
 from robocal.schemes import schemes_for
 from robocal_workbench.backend import models  # noqa: F401  (registers the tables)
-from robocal_workbench.backend.core.db import MIGRATIONS_DIR, Base, make_engine, migrate
+from robocal_workbench.backend.core.db import MIGRATIONS_DIR, PG_LOCK_TIMEOUT_MS, Base, make_engine, migrate
+
+from .conftest import Database
 
 TABLES = {"robots", "campaigns", "measurements", "jobs", "runs", "plans"}
 
@@ -35,10 +38,12 @@ def _config(url: str) -> Config:
     return cfg
 
 
-def _url(tmp_path: Path) -> str:
-    return f"sqlite:///{tmp_path / 'schema.db'}"
+def _url(tmp_path: Path, database: Database) -> str:
+    """A database with no table yet: the file schema.db on SQLite, a new database on PostgreSQL."""
+    return database.empty_url(tmp_path / "schema.db")
 
 
+@pytest.mark.databases("sqlite")  # the scripts alone
 def test_one_head_and_a_linear_history() -> None:
     script = ScriptDirectory.from_config(_config("sqlite://"))
     assert len(script.get_heads()) == 1, f"branched migrations: heads {script.get_heads()}"
@@ -47,8 +52,8 @@ def test_one_head_and_a_linear_history() -> None:
     assert revisions[-1].down_revision is None
 
 
-def test_upgrade_head_gives_exactly_the_models_schema(tmp_path: Path) -> None:
-    url = _url(tmp_path)
+def test_upgrade_head_gives_exactly_the_models_schema(tmp_path: Path, database: Database) -> None:
+    url = _url(tmp_path, database)
     command.upgrade(_config(url), "head")
     engine = make_engine(url)
     try:
@@ -65,9 +70,9 @@ def test_upgrade_head_gives_exactly_the_models_schema(tmp_path: Path) -> None:
         engine.dispose()
 
 
-def test_compare_metadata_does_see_a_difference(tmp_path: Path) -> None:
+def test_compare_metadata_does_see_a_difference(tmp_path: Path, database: Database) -> None:
     """The comparison above can fail: an empty database differs by every table."""
-    url = _url(tmp_path)
+    url = _url(tmp_path, database)
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
@@ -78,8 +83,8 @@ def test_compare_metadata_does_see_a_difference(tmp_path: Path) -> None:
         engine.dispose()
 
 
-def test_downgrade_to_base_and_upgrade_again(tmp_path: Path) -> None:
-    url = _url(tmp_path)
+def test_downgrade_to_base_and_upgrade_again(tmp_path: Path, database: Database) -> None:
+    url = _url(tmp_path, database)
     cfg = _config(url)
     command.upgrade(cfg, "head")
     command.downgrade(cfg, "base")
@@ -99,8 +104,9 @@ def test_downgrade_to_base_and_upgrade_again(tmp_path: Path) -> None:
         engine.dispose()
 
 
-def test_every_connection_has_wal_foreign_keys_busy_timeout_and_full_sync(tmp_path: Path) -> None:
-    url = _url(tmp_path)
+@pytest.mark.databases("sqlite")  # SQLite's pragmas
+def test_every_connection_has_wal_foreign_keys_busy_timeout_and_full_sync(tmp_path: Path, database: Database) -> None:
+    url = _url(tmp_path, database)
     migrate(url)
     engine = make_engine(url)
     try:
@@ -118,12 +124,12 @@ def test_every_connection_has_wal_foreign_keys_busy_timeout_and_full_sync(tmp_pa
         assert raw.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 
 
-def test_foreign_keys_are_enforced(tmp_path: Path) -> None:
-    url = _url(tmp_path)
+def test_foreign_keys_are_enforced(tmp_path: Path, database: Database) -> None:
+    url = _url(tmp_path, database)
     migrate(url)
     engine = make_engine(url)
     try:
-        with pytest.raises(IntegrityError, match="FOREIGN KEY"), engine.begin() as conn:
+        with pytest.raises(IntegrityError, match=r"(?i)foreign key"), engine.begin() as conn:
             conn.execute(text("INSERT INTO measurements (campaign_id, seq, pose_id, q, x, y, z) "
                               "VALUES (12345, 0, 'p0', '[0,0,0,0,0,0]', 0, 0, 0)"))
         with engine.connect() as conn:
@@ -132,6 +138,23 @@ def test_foreign_keys_are_enforced(tmp_path: Path) -> None:
         engine.dispose()
 
 
+@pytest.mark.databases("postgresql")
+def test_every_postgresql_connection_waits_for_a_lock_only_so_long(tmp_path: Path, database: Database) -> None:
+    """PostgreSQL's answer to SQLite's busy timeout: a statement waiting for a lock longer than
+    `PG_LOCK_TIMEOUT_MS` fails (a 503 in the service), instead of holding its request forever."""
+    url = _url(tmp_path, database)
+    migrate(url)
+    engine = make_engine(url)
+    try:
+        with engine.connect() as a, engine.connect() as b:
+            for conn in (a, b):
+                ms = conn.execute(text("SELECT setting FROM pg_settings WHERE name = 'lock_timeout'")).scalar()
+                assert int(ms) == PG_LOCK_TIMEOUT_MS
+    finally:
+        engine.dispose()
+
+
+@pytest.mark.databases("sqlite")  # the SQLite file's directory
 def test_make_engine_creates_the_data_directory(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'nested' / 'dir' / 'robocal.db'}"
     engine = make_engine(url)
@@ -146,12 +169,13 @@ def test_make_engine_creates_the_data_directory(tmp_path: Path) -> None:
 BEFORE_0006 = "3f8a61c2d9e4"
 
 
-def test_0006_gives_builtins_their_profile_and_runs_their_labels(tmp_path: Path) -> None:
+@pytest.mark.databases("sqlite")  # its 0005 rows are written in SQLite's literals
+def test_0006_gives_builtins_their_profile_and_runs_their_labels(tmp_path: Path, database: Database) -> None:
     """A 0005 database: built-in robots stored before robot files named a controller profile
     (a UR5, an RS010N), a robot file without one, and runs of each. After the upgrade the
     built-ins name their profiles, every run records its robot's profile and the label robocal
     gives its scheme today (`schemes_for`), and the downgrade takes the columns away again."""
-    url = _url(tmp_path)
+    url = _url(tmp_path, database)
     cfg = _config(url)
     command.upgrade(cfg, BEFORE_0006)
 

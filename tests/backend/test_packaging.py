@@ -9,6 +9,10 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.databases("sqlite")  # no database: what the wheel holds
+
 REPO = Path(__file__).resolve().parents[2]
 MAPPED = {"backend": "robocal_workbench.backend", "frontend": "robocal_workbench.frontend",
           "migrations": "robocal_workbench.migrations"}

@@ -32,7 +32,7 @@ from robocal_workbench.backend.main import create_app
 from robocal_workbench.backend.models import CampaignRow, JobRow, RobotRow, RunRow
 from robocal_workbench.backend.schemas.runs import ResultSummary
 
-from .conftest import make_settings
+from .conftest import Database, make_settings
 
 BEFORE_0005 = "9c41d6e2a5f7"
 TRACKER = Instrument("tracker", "gaussian", 0.02, 0.0)
@@ -79,6 +79,11 @@ def previous_format(nominal, scheme: str, ident, valid) -> dict[str, Any]:
             "controller_table": [r.as_dict() for r in controller_table(nominal, model)]}
 
 
+def _loaded(value: str | dict | None) -> Any:
+    """A JSON column read by raw SQL: SQLite's driver gives its text, psycopg the parsed value."""
+    return json.loads(value) if isinstance(value, str) else value
+
+
 def previous_summary(result: dict[str, Any]) -> dict[str, Any]:
     v, f = result["validation"], result["fit"]
     return {"validation": {"n_poses": v["n_poses"], "before": v["before"], "registered": v["registered"],
@@ -86,8 +91,9 @@ def previous_summary(result: dict[str, Any]) -> dict[str, Any]:
             "fit": {k: f[k] for k in ("rms_mm", "iterations", "converged")}, "parameters": result["parameters"]}
 
 
-def test_results_of_the_previous_format_are_rewritten(tmp_path: Path) -> None:
-    settings = make_settings(tmp_path)
+def test_results_of_the_previous_format_are_rewritten(tmp_path: Path, database: Database) -> None:
+    # an empty database (not the migrated copy a test gets): it is migrated to an old revision below
+    settings = make_settings(tmp_path, database_url=database.empty_url(tmp_path / "data" / "robocal.db"))
     url = settings.resolved_database_url()
     cfg = _config(url)
     make_engine(url).dispose()   # creates the data directory
@@ -132,9 +138,9 @@ def test_results_of_the_previous_format_are_rewritten(tmp_path: Path) -> None:
                                   created_at=utcnow(), finished_at=None if result is None else utcnow())
         command.upgrade(cfg, "head")
         with engine.connect() as conn:
-            rows = {i: tuple(None if x is None else json.loads(x) for x in (r, m))
+            rows = {i: tuple(_loaded(x) for x in (r, m))
                     for i, r, m in conn.execute(text("SELECT id, result, summary FROM runs")).all()}
-            metas = {name: json.loads(m) for name, m in conn.execute(text("SELECT name, meta FROM campaigns")).all()}
+            metas = {name: _loaded(m) for name, m in conn.execute(text("SELECT name, meta FROM campaigns")).all()}
     finally:
         engine.dispose()
 
@@ -180,7 +186,7 @@ def test_results_of_the_previous_format_are_rewritten(tmp_path: Path) -> None:
     engine = make_engine(url)
     try:
         with engine.connect() as conn:
-            back = json.loads(conn.execute(text("SELECT result FROM runs WHERE id = :i"), {"i": ids["full"]}).scalar())
+            back = _loaded(conn.execute(text("SELECT result FROM runs WHERE id = :i"), {"i": ids["full"]}).scalar())
     finally:
         engine.dispose()
     want = old["full"]
@@ -196,11 +202,12 @@ BEFORE_0008 = "a91c3e5f2b07"
 REVISION_0008 = "c4e8b1d07f35"
 
 
-def test_0008_gives_stored_results_no_exclusions_and_no_outlier_flags(tmp_path: Path) -> None:
+def test_0008_gives_stored_results_no_exclusions_and_no_outlier_flags(tmp_path: Path, database: Database) -> None:
     """A result stored before 0008 (this version's format without `excluded_pose_ids` and
     `outliers`) gets `[]` and null: readable by `RunResult.from_dict`, served, and the
     downgrade takes both keys away again."""
-    settings = make_settings(tmp_path)
+    # an empty database (not the migrated copy a test gets): it is migrated to an old revision below
+    settings = make_settings(tmp_path, database_url=database.empty_url(tmp_path / "data" / "robocal.db"))
     url = settings.resolved_database_url()
     cfg = _config(url)
     make_engine(url).dispose()
@@ -236,8 +243,7 @@ def test_0008_gives_stored_results_no_exclusions_and_no_outlier_flags(tmp_path: 
 
         def stored() -> dict[int, Any]:
             with engine.connect() as conn:
-                return {i: None if r is None else json.loads(r)
-                        for i, r in conn.execute(text("SELECT id, result FROM runs")).all()}
+                return {i: _loaded(r) for i, r in conn.execute(text("SELECT id, result FROM runs")).all()}
 
         upgraded = stored()
         assert upgraded[ids["queued"]] is None

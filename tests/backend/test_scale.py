@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -161,10 +162,36 @@ def _keyset_pages(client: TestClient, cid: int, limit: int) -> list[list[dict]]:
         after = page["next_after_seq"]
 
 
+def _dialect(client: TestClient) -> str:
+    return client.app.state.engine.dialect.name
+
+
 def _plan(client: TestClient, sql: str, parameters: object) -> str:
+    """The database's plan of `sql`, its steps joined by " | "."""
+    explain = "EXPLAIN QUERY PLAN" if _dialect(client) == "sqlite" else "EXPLAIN"
     with client.app.state.engine.connect() as conn:
-        rows = conn.exec_driver_sql(f"EXPLAIN QUERY PLAN {sql}", parameters).all()
-    return " | ".join(str(r[-1]) for r in rows)
+        rows = conn.exec_driver_sql(f"{explain} {sql}", parameters).all()
+    return " | ".join(str(r[-1]).strip() for r in rows)
+
+
+def assert_index_range_plan(client: TestClient, sql: str, parameters: object) -> None:
+    """`sql` reads measurements as a range of the (campaign_id, seq) index: no scan of the
+    table, no sort; a page (LIMIT) from the seq it starts at."""
+    plan = _plan(client, sql, parameters)
+    if _dialect(client) == "postgresql":
+        # an index scan (or a bitmap of it, for the count) on the index, never a Seq Scan or a Sort
+        assert "uq_measurements_campaign_id_seq" in plan, (sql, plan)
+        assert "Seq Scan" not in plan and "Sort" not in plan, (sql, plan)
+        if "LIMIT" in sql:
+            assert "Index Scan using uq_measurements_campaign_id_seq" in plan and "seq >" in plan, (sql, plan)
+        return
+    index = _seq_index(client)
+    searches = [step for step in plan.split(" | ") if "measurements" in step]
+    assert searches and all(step.startswith("SEARCH measurements USING ") and f"INDEX {index} (campaign_id=?"
+                            in step for step in searches), (sql, plan)
+    assert "SCAN" not in plan and "TEMP B-TREE" not in plan, (sql, plan)
+    if "LIMIT" in sql:   # a page: the range of seq from where it starts
+        assert f"INDEX {index} (campaign_id=? AND seq>?)" in plan, (sql, plan)
 
 
 def _seq_index(client: TestClient) -> str:
@@ -198,11 +225,13 @@ def test_offset_and_keyset_pages_are_the_upload_order_from_the_index(client: Tes
 
     pages = [(sql, p) for sql, p in seen if "FROM measurements" in sql and "LIMIT" in sql]
     assert pages, "no paging query seen"
-    assert any("measurements.seq >= ?" in sql for sql, _ in pages)  # offset k is the range seq >= k here
-    index = _seq_index(client)
-    for sql, parameters in pages:
-        plan = _plan(client, sql, parameters)
-        assert f"USING INDEX {index} " in plan and "TEMP B-TREE" not in plan, (sql, plan)
+    # offset k is the range seq >= k here (SQLite's and psycopg's parameter styles)
+    assert any(re.search(r"measurements\.seq >= (\?|%\()", sql) for sql, _ in pages)
+    if _dialect(client) == "sqlite":   # PostgreSQL's planner scans a table of 250 rows: see the 200k test
+        index = _seq_index(client)
+        for sql, parameters in pages:
+            plan = _plan(client, sql, parameters)
+            assert f"USING INDEX {index} " in plan and "TEMP B-TREE" not in plan, (sql, plan)
 
 
 def test_offset_pages_stay_right_where_seq_has_gaps(client: TestClient) -> None:
@@ -284,7 +313,9 @@ def test_run_listing_counts_excluded_poses_without_reading_them(client: TestClie
         listed = client.get("/api/runs").json()
     selects = [sql for sql, _ in seen if "FROM runs" in sql]
     assert len(selects) == 1, selects        # one SELECT: the runs, their jobs' status
-    assert "json_remove(runs.options" in selects[0] and "json_remove(runs.summary" in selects[0]
+    drops = {"sqlite": ("json_remove(runs.options", "json_remove(runs.summary"),   # in the database
+             "postgresql": ("CAST(runs.options AS JSONB) -", "CAST(runs.summary AS JSONB) -")}[_dialect(client)]
+    assert all(part in selects[0] for part in drops), selects[0]
     assert "runs.result" not in selects[0] and "JOIN jobs" in selects[0]
     done, waiting = listed["items"]
     assert waiting["id"] == queued["run"]["id"] and waiting["status"] == "queued" and waiting["summary"] is None
@@ -345,17 +376,13 @@ def test_pages_of_a_200k_pose_campaign_are_index_ranges(client: TestClient) -> N
     assert by_offset == by_key
     assert by_key["items"][0]["seq"] == 150_000 and by_key["items"][0]["x_mm"] == 150_000.0
     assert by_key["count"] == n and by_key["next_after_seq"] == 150_099
-    index = _seq_index(client)
+    if _dialect(client) == "postgresql":
+        with client.app.state.engine.begin() as conn:   # as autovacuum would after a bulk load
+            conn.exec_driver_sql("ANALYZE measurements")
     measured = [(sql, p) for sql, p in seen if "FROM measurements" in sql]
     assert len(measured) == 3, [sql for sql, _ in measured]   # the offset's check of the seq range, two pages
     for sql, parameters in measured:
-        plan = _plan(client, sql, parameters)
-        searches = [step for step in plan.split(" | ") if "measurements" in step]
-        assert searches and all(step.startswith("SEARCH measurements USING ") and f"INDEX {index} (campaign_id=?"
-                                in step for step in searches), (sql, plan)
-        assert "SCAN" not in plan and "TEMP B-TREE" not in plan, (sql, plan)
-        if "LIMIT" in sql:   # a page: the range of seq from where it starts
-            assert f"INDEX {index} (campaign_id=? AND seq>?)" in plan, (sql, plan)
+        assert_index_range_plan(client, sql, parameters)
 
 
 def test_the_migration_summarises_the_results_stored_before_it(tmp_path: Path) -> None:

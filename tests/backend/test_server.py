@@ -17,7 +17,6 @@ import argparse
 import os
 import signal
 import socket
-import sqlite3
 import subprocess
 import time
 from collections.abc import Iterator
@@ -27,6 +26,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from sqlalchemy import create_engine, text
+from sqlalchemy.pool import NullPool
 
 from robocal.identify import identify
 from robocal.io.datasets import bundled_dataset_path, load_dataset
@@ -35,6 +36,7 @@ from robocal.library import load_robot
 from robocal.measure.virtual import Instrument, measure, perturb, sample_joints
 from robocal.report import validation_stats
 from robocal.schemes import run_scheme
+from tests.backend.conftest import current_database
 from tests.support import free_port as _free_port
 from tests.support import robocal_command, wait_healthy
 
@@ -53,6 +55,7 @@ def _env(data_dir: Path, **extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOCAL_")}
     env.update(ROBOCAL_DATA_DIR=str(data_dir), ROBOCAL_SEED_DEMO="false", ROBOCAL_HEARTBEAT_SECONDS="0.25",
                ROBOCAL_STALE_AFTER_SECONDS="5", OPENBLAS_NUM_THREADS="1")
+    env.update(current_database().env_for(data_dir))   # the test's PostgreSQL database, on that param
     env.update(extra)
     return env
 
@@ -159,10 +162,20 @@ def _upload(client: httpx.Client, campaign_id: int, path: Path, headers: dict | 
                                   files={"file": (path.name, fh, "text/csv")}), 201)
 
 
-def _db_counts(db: Path) -> dict[str, int]:
-    with sqlite3.connect(db) as conn:
-        return {t: conn.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
-                for t in ("robots", "campaigns", "measurements", "jobs", "runs")}
+def _query(data_dir: Path, sql: str, **params: object) -> list[tuple]:
+    """Rows of `sql` on the database of a server on `data_dir` (its SQLite file, or the test's
+    PostgreSQL database), read behind the server's back."""
+    engine = create_engine(current_database().url_for(data_dir), poolclass=NullPool)
+    try:
+        with engine.connect() as conn:
+            return [tuple(row) for row in conn.execute(text(sql), params)]
+    finally:
+        engine.dispose()
+
+
+def _db_counts(data_dir: Path) -> dict[str, int]:
+    return {t: _query(data_dir, f"SELECT count(*) FROM {t}")[0][0]
+            for t in ("robots", "campaigns", "measurements", "jobs", "runs")}
 
 
 def _listening_addresses(port: int) -> list[str]:
@@ -308,7 +321,7 @@ def _synthetic_tracker_csv(path: Path, n: int, seed: int = 0) -> None:
 
 
 def test_sigkill_during_a_solve_is_recovered_after_restart(tmp_path: Path) -> None:
-    data_dir, db = tmp_path / "data", tmp_path / "data" / "robocal.db"
+    data_dir = tmp_path / "data"
     n_poses = 40_000  # a full MDH identification of 32k poses: several seconds of solve
     big = tmp_path / "ur5_grid_40k.csv"
     t0 = time.monotonic()
@@ -340,12 +353,11 @@ def test_sigkill_during_a_solve_is_recovered_after_restart(tmp_path: Path) -> No
         raise
     assert first.popen.returncode == -signal.SIGKILL and not first.group_alive()
 
-    before = _db_counts(db)
+    before = _db_counts(data_dir)
     assert before == {"robots": 1, "campaigns": 1, "measurements": n_poses, "jobs": 1, "runs": 1}
-    with sqlite3.connect(db) as conn:
-        status, attempts = conn.execute("SELECT status, attempts FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        assert (status, attempts) == ("running", 1)  # killed mid-job: nobody handed it back
-        assert conn.execute("SELECT result FROM runs WHERE id = ?", (run_id,)).fetchone()[0] is None
+    # killed mid-job: nobody handed it back
+    assert _query(data_dir, "SELECT status, attempts FROM jobs WHERE id = :j", j=job_id) == [("running", 1)]
+    assert _query(data_dir, "SELECT result FROM runs WHERE id = :r", r=run_id) == [(None,)]
 
     print(f"killed {time.monotonic() - t0:.1f} s")
     with running_server(data_dir, tmp_path / "second.log") as second:
@@ -365,11 +377,10 @@ def test_sigkill_during_a_solve_is_recovered_after_restart(tmp_path: Path) -> No
     assert run["result"]["fit"]["rms_mm"] == pytest.approx(0.02 * np.sqrt(3.0), rel=0.02)
     assert campaign["n_poses"] == n_poses and runs["count"] == 1
 
-    assert _db_counts(db) == before  # nothing lost, nothing duplicated
-    with sqlite3.connect(db) as conn:
-        assert conn.execute("SELECT count(*) FROM runs WHERE result IS NOT NULL").fetchone()[0] == 1
-        assert conn.execute("SELECT count(DISTINCT pose_id) FROM measurements").fetchone()[0] == n_poses
-        assert conn.execute("SELECT status, attempts FROM jobs").fetchall() == [("succeeded", 2)]
+    assert _db_counts(data_dir) == before  # nothing lost, nothing duplicated
+    assert _query(data_dir, "SELECT count(*) FROM runs WHERE result IS NOT NULL") == [(1,)]
+    assert _query(data_dir, "SELECT count(DISTINCT pose_id) FROM measurements") == [(n_poses,)]
+    assert _query(data_dir, "SELECT status, attempts FROM jobs") == [("succeeded", 2)]
 
 
 def test_serve_without_workers_and_a_separate_worker_process(tmp_path: Path) -> None:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.databases("sqlite")  # no database: the import structure
+
 SERVICES = Path(__file__).resolve().parents[2] / "backend" / "services"
 STATIC = Path(__file__).resolve().parents[2] / "frontend" / "static"
 
