@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: start test test-fast lint bench bench-identify bench-service bench-latency clean
+.PHONY: start test test-fast lint bench bench-identify bench-service bench-latency bench-upload-scale bench-workers clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,14 @@ bench-service: $(BIN)/.installed
 
 bench-latency: $(BIN)/.installed
 	$(BIN)/python benchmarks/bench_run_latency.py
+
+# not in `bench`: a million poses on SQLite and on a throw-away PostgreSQL (a minute or more, under 1 GB of temporary disk)
+bench-upload-scale: $(BIN)/.installed
+	$(BIN)/python benchmarks/bench_upload_scale.py
+
+# not part of `bench`: starts a throw-away PostgreSQL (Debian's server binaries) and worker processes
+bench-workers: $(BIN)/.installed
+	$(BIN)/python benchmarks/bench_workers.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .hypothesis

@@ -78,14 +78,18 @@ def _robocal() -> list[str]:
 
 
 class Server:
-    def __init__(self, data_dir: Path, log: Path) -> None:
+    """`robocal serve` on 127.0.0.1 with `workers` solver processes and the settings `env`
+    (ROBOCAL_*) on top of these defaults; stopped by `stop()`."""
+
+    def __init__(self, data_dir: Path, log: Path, *, workers: int = 1, **settings: str) -> None:
         self.port = _free_port()
         self.url = f"http://{HOST}:{self.port}"
         env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOCAL_")}
         env.update(ROBOCAL_SEED_DEMO="false", ROBOCAL_UPLOAD_LIMIT_MB="256", OPENBLAS_NUM_THREADS="1")
+        env.update(settings)
         with open(log, "wb") as out:   # the server writes to its own copy of the descriptor
             self.proc = subprocess.Popen(_robocal() + ["serve", "--host", HOST, "--port", str(self.port),
-                                                       "--data-dir", str(data_dir), "--workers", "1",
+                                                       "--data-dir", str(data_dir), "--workers", str(workers),
                                                        "--log-level", "warning"],
                                          env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         deadline = time.monotonic() + 90

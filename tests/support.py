@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable
+from contextlib import suppress
 from pathlib import Path
 
 import httpx
@@ -40,3 +43,45 @@ def wait_healthy(url: str, popen: subprocess.Popen[bytes] | subprocess.Popen[str
             pass
         time.sleep(0.2)
     raise AssertionError(f"no /api/health answer from {url} in {timeout} s:\n{output()[-4000:]}")
+
+
+class Proc:
+    """A `robocal …` subprocess in its own process group, its output in a log file."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
+        self.log = log
+        with open(log, "ab") as out:   # the process writes to its own copy of the descriptor
+            self.popen = subprocess.Popen(robocal_command() + args, env=env, cwd=log.parent, stdout=out,
+                                          stderr=subprocess.STDOUT, start_new_session=True)
+        self.pgid = self.popen.pid  # start_new_session: the group id is the leader's pid
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace")
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def group_alive(self) -> bool:
+        try:
+            os.killpg(self.pgid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    def terminate(self, timeout: float = 30.0) -> int:
+        """SIGTERM to the main process (as `docker stop` or systemd do), then wait."""
+        if self.alive():
+            self.popen.send_signal(signal.SIGTERM)
+        try:
+            return self.popen.wait(timeout)
+        finally:
+            self.kill_group()
+
+    def kill_group(self) -> None:
+        """SIGKILL every process of the group (server and solver processes) and reap the leader."""
+        with suppress(ProcessLookupError):
+            os.killpg(self.pgid, signal.SIGKILL)
+        self.popen.wait(30)
+        deadline = time.monotonic() + 10
+        while self.group_alive() and time.monotonic() < deadline:
+            time.sleep(0.05)

@@ -20,7 +20,7 @@ import socket
 import subprocess
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -37,8 +37,8 @@ from robocal.measure.virtual import Instrument, measure, perturb, sample_joints
 from robocal.report import validation_stats
 from robocal.schemes import run_scheme
 from tests.backend.conftest import current_database
+from tests.support import Proc, robocal_command, wait_healthy
 from tests.support import free_port as _free_port
-from tests.support import robocal_command, wait_healthy
 
 UR5_CSV = bundled_dataset_path("ur5_grid_1000")
 TOOL = {"x": 0.0, "y": 0.0, "z": 31.0, "rx": 0.0, "ry": 0.0, "rz": 0.0}
@@ -58,48 +58,6 @@ def _env(data_dir: Path, **extra: str) -> dict[str, str]:
     env.update(current_database().env_for(data_dir))   # the test's PostgreSQL database, on that param
     env.update(extra)
     return env
-
-
-class Proc:
-    """A `robocal …` subprocess in its own process group, its output in a log file."""
-
-    def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
-        self.log = log
-        with open(log, "ab") as out:   # the process writes to its own copy of the descriptor
-            self.popen = subprocess.Popen(robocal_command() + args, env=env, cwd=log.parent, stdout=out,
-                                          stderr=subprocess.STDOUT, start_new_session=True)
-        self.pgid = self.popen.pid  # start_new_session: the group id is the leader's pid
-
-    def output(self) -> str:
-        return self.log.read_text(errors="replace")
-
-    def alive(self) -> bool:
-        return self.popen.poll() is None
-
-    def group_alive(self) -> bool:
-        try:
-            os.killpg(self.pgid, 0)
-        except ProcessLookupError:
-            return False
-        return True
-
-    def terminate(self, timeout: float = 30.0) -> int:
-        """SIGTERM to the main process (as `docker stop` or systemd do), then wait."""
-        if self.alive():
-            self.popen.send_signal(signal.SIGTERM)
-        try:
-            return self.popen.wait(timeout)
-        finally:
-            self.kill_group()
-
-    def kill_group(self) -> None:
-        """SIGKILL every process of the group (server and solver processes) and reap the leader."""
-        with suppress(ProcessLookupError):
-            os.killpg(self.pgid, signal.SIGKILL)
-        self.popen.wait(30)
-        deadline = time.monotonic() + 10
-        while self.group_alive() and time.monotonic() < deadline:
-            time.sleep(0.05)
 
 
 class Server(Proc):
