@@ -17,7 +17,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DataError, OperationalError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from robocal_workbench.frontend import STATIC_DIR  # type: ignore[import-not-found]  # editable install: mypy cannot follow its import hook
@@ -70,6 +70,19 @@ async def _database_unavailable(_: Request, exc: Exception) -> JSONResponse:
     reason = "busy (another write held it past the busy timeout)" if busy else "unavailable"
     return JSONResponse(status_code=503, headers={"Retry-After": "2"},
                         content={"detail": f"the database is {reason}: nothing of this request was stored; retry"})
+
+
+async def _unstorable_value(_: Request, exc: Exception) -> JSONResponse:
+    """A value the database refuses to store (a text with a NUL character or a lone surrogate,
+    a number beyond its column's range, a text longer than its column on PostgreSQL) is the
+    request's fault: 422, naming what the database said, and nothing was stored."""
+    if isinstance(exc, DataError):
+        said = str(exc.orig).splitlines()[0] if exc.orig is not None else str(exc)
+    else:
+        said = f"text that is not valid Unicode ({exc})"
+    log.info("refused a value the database cannot store: %s", said)
+    return JSONResponse(status_code=422, content={
+        "detail": f"a value of this request cannot be stored: {said}; nothing of this request was stored"})
 
 
 async def _validation_error(_: Request, exc: Exception) -> JSONResponse:
@@ -142,6 +155,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_exception_handler(exc_type, _error_handler(code))
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(OperationalError, _database_unavailable)
+    app.add_exception_handler(DataError, _unstorable_value)
+    app.add_exception_handler(UnicodeEncodeError, _unstorable_value)
 
     routers = [m.router for m in (health, robots, campaigns, accuracy, previews, camera, runs, jobs, exports,
                                    controllers, report, viewer, plans, pages)]

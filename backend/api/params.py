@@ -1,8 +1,8 @@
 """Typed path and query parameters shared by the routers.
 
-Every database id the API accepts is bounded to what an SQL BIGINT holds: a larger number
-is not an id of anything, and binding it to the database would overflow (a 500) instead
-of answering 422.
+Every database id the API accepts is bounded to what the schema's INTEGER columns hold on
+every database (`MAX_ID`): a larger number is not an id of anything, and binding it to the
+database would overflow (a 500 on PostgreSQL) instead of answering 422.
 """
 
 from __future__ import annotations

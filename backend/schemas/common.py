@@ -6,8 +6,10 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
-MAX_ID = 2**63 - 1
-"""The largest id an SQL BIGINT holds; ids are 1 … MAX_ID."""
+MAX_ID = 2**31 - 1
+"""The largest id the schema's INTEGER columns hold on every database (PostgreSQL's integer
+is 4 bytes, SQLite's up to 8); ids are 1 … MAX_ID, and so are seeds and offsets that are
+stored or compared with such a column."""
 
 REQUEST_CONFIG = ConfigDict(extra="forbid", strict=True)
 """Config of every JSON request body: unknown fields refused, and no lax coercion (`true` is
