@@ -391,7 +391,9 @@ class WorkerPool:
                 # restart, a network cut): the engine's pre-ping reconnects once it answers again;
                 # meanwhile the solvers' writes fail and their jobs go stale — none is written twice
                 log.exception("dispatcher error")
-            self._wake.wait(self._poll)
+            # holding jobs, the watch keeps its heartbeat cadence (the cover of a cold start, the
+            # stale and timeout checks); idle, the poll's
+            self._wake.wait(min(self._poll, self.settings.heartbeat_seconds) if self._held else self._poll)
 
     def dispatching(self) -> bool:
         """Whether the dispatcher thread runs (it ends only with `stop`)."""

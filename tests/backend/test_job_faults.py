@@ -44,6 +44,9 @@ BIG_POSES = 50_000
 SMALL_POSES = 200
 STALE = 2.0      # make_settings: stale_after_seconds
 MARGIN = 2.0     # dispatcher polling (0.2 s) plus a loaded 2-core machine
+# a robust loss: seconds of iterations on 50k poses, a window wide enough to interrupt (the plain
+# loss solves them in a fraction of a second, between two progress writes on a loaded machine)
+SLOW = {"loss": "cauchy"}
 
 
 @pytest.fixture(scope="module")
@@ -182,7 +185,7 @@ def test_sigkill_of_the_solver_mid_solve_reruns_the_job_once(app_with: StartApp,
     ids = template[1]
     client = app_with()
     factory = client.app.state.session_factory
-    run_id, job_id = post_run(client, ids["big"], ids["robot"], scheme="full")
+    run_id, job_id = post_run(client, ids["big"], ids["robot"], scheme="full", options=SLOW)
     first, _ = wait_for("attempt 1 solving", solving(factory, job_id, 1), 60)
     assert our_solver(first.solver_pid)
     os.kill(first.solver_pid, signal.SIGKILL)
@@ -201,7 +204,7 @@ def test_sigstop_of_the_solver_mid_solve_is_killed_and_the_job_rerun_once(app_wi
     ids = template[1]
     client = app_with()
     factory = client.app.state.session_factory
-    run_id, job_id = post_run(client, ids["big"], ids["robot"], scheme="full")
+    run_id, job_id = post_run(client, ids["big"], ids["robot"], scheme="full", options=SLOW)
     first, _ = wait_for("attempt 1 solving", solving(factory, job_id, 1), 60)
     pid = first.solver_pid
     assert our_solver(pid)
