@@ -6,6 +6,7 @@
 | `puma560_dh` | DH | Corke's standard-DH frames with Craig's lengths |
 | `rs010n` | MDH (β on joint 2) | seed 002 Table I |
 | `ur5`, `ur10` | MDH (β on joints 2, 3) | Universal Robots' published DH tables |
+| `wam` | DH (7 joints) | Barrett's published DH table; base and tool fitted to `wam_grid_215`'s nominal positions |
 
 Each file's `source` says where its numbers come from; `load_robot` also accepts a path to
 any robot file (`robocal.io.robot_file`).

@@ -29,7 +29,8 @@ def params(body: dict) -> dict[str, tuple[float, str]]:
 def test_builtin_names(client):
     r = client.get("/api/robots/builtin")
     assert r.status_code == 200
-    assert r.json() == list(builtin_robot_names()) == ["puma560_dh", "puma560_mcpc", "rs010n", "ur10", "ur5"]
+    assert r.json() == list(builtin_robot_names()) == ["puma560_dh", "puma560_mcpc", "rs010n", "ur10", "ur5",
+                                                       "wam"]
 
 
 def test_create_builtin_with_tool_override_in_mm_deg(client):

@@ -388,7 +388,7 @@ def test_labels_count_the_robots_own_set():
         SchemeLabels(direct="D-10")
 
 
-@pytest.mark.parametrize("name", ["ur5", "ur10", "rs010n", "puma560_dh", "puma560_mcpc"])
+@pytest.mark.parametrize("name", ["ur5", "ur10", "rs010n", "puma560_dh", "puma560_mcpc", "wam"])
 def test_scheme_labels_never_say_10_unless_the_set_is_10(name):
     robot = load_robot(name)
     schemes = {s.name: s for s in schemes_for(robot)}
@@ -402,7 +402,8 @@ def test_scheme_labels_never_say_10_unless_the_set_is_10(name):
 
 # --- the robot file's controller key --------------------------------------------------------------
 def test_builtin_robots_name_their_profiles():
-    expected = {"ur5": "ur", "ur10": "ur", "rs010n": "seed002", "puma560_dh": "dh-table", "puma560_mcpc": "dh-table"}
+    expected = {"ur5": "ur", "ur10": "ur", "rs010n": "seed002", "puma560_dh": "dh-table", "puma560_mcpc": "dh-table",
+                "wam": "dh-table"}
     assert {n: load_robot(n).controller for n in expected} == expected
     for name in expected:       # each built-in set is one its controller holds, in full for UR and seed 002
         robot = load_robot(name)

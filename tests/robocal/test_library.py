@@ -18,7 +18,7 @@ from robocal.library import builtin_robot_names, load_robot
 from robocal.robot import Convention, seed002_compensable
 
 D2R = np.pi / 180.0
-BUILTINS = ("puma560_dh", "puma560_mcpc", "rs010n", "ur10", "ur5")
+BUILTINS = ("puma560_dh", "puma560_mcpc", "rs010n", "ur10", "ur5", "wam")
 
 
 def dh_column(robot, key: str) -> list[float]:
@@ -33,7 +33,7 @@ def test_builtin_names() -> None:
 @pytest.mark.parametrize("name", BUILTINS)
 def test_every_builtin_loads_and_says_where_it_comes_from(name: str) -> None:
     robot = load_robot(name)
-    assert robot.n_joints == 6
+    assert robot.n_joints == (7 if name == "wam" else 6)
     assert len(robot.meta["source"]) > 40 and robot.meta["controller_note"]
     assert (robot.joint_limits[:, 0] < 0).all() and (robot.joint_limits[:, 1] > 0).all()
     assert load_robot(name.upper()).params.tolist() == robot.params.tolist()     # case-insensitive
@@ -110,5 +110,5 @@ def test_load_robot_from_a_path(tmp_path: Path) -> None:
 
 def test_unknown_robot_lists_the_builtins() -> None:
     with pytest.raises(ValueError, match=r"unknown robot 'kr16': not a built-in \(puma560_dh, puma560_mcpc, "
-                                         r"rs010n, ur10, ur5\) and no such file"):
+                                         r"rs010n, ur10, ur5, wam\) and no such file"):
         load_robot("kr16")
