@@ -6,6 +6,7 @@ Each test reproduces a finding of the adversarial review of a running server:
   (now a write whose Origin / Sec-Fetch-Site is not this server's own is refused, 403);
 * a non-ASCII `Authorization` gave a 500;
 * ids >= 2**63 in path, query or body gave 500s (OverflowError); `true` was stored as id 1;
+  on PostgreSQL (4-byte integer columns) so did ids >= 2**31;
 * `PUT /api/robots/builtin` answered 422 instead of 405; `Allow` named only one route's method;
 * the 422 body did not match the declared schema; CSV answers were declared text/plain.
 """
@@ -148,8 +149,8 @@ def _operations(app) -> list[tuple[str, str, list[str], list[str]]]:
     return out
 
 
-@pytest.mark.parametrize("big", [2**63, 2**64 + 5, 10**30])
-def test_ids_past_bigint_are_a_422_everywhere(campaign, big: int) -> None:
+@pytest.mark.parametrize("big", [MAX_ID + 1, 2**63, 2**64 + 5, 10**30])
+def test_ids_past_the_integer_columns_are_a_422_everywhere(campaign, big: int) -> None:
     c, rid, cid = campaign
     before = counts(c)
     tried = 0
@@ -267,5 +268,5 @@ def test_links_say_which_answer_feeds_which_path(client: TestClient) -> None:
     assert {v["parameters"].get("run_id") for v in run_links.values()} >= {"$response.body#/run/id"}
 
 
-def test_max_id_is_bigint() -> None:
-    assert MAX_ID == 9223372036854775807
+def test_max_id_is_what_every_databases_integer_column_holds() -> None:
+    assert MAX_ID == 2**31 - 1   # PostgreSQL's integer; SQLite's holds 8 bytes
