@@ -268,5 +268,6 @@ def test_links_say_which_answer_feeds_which_path(client: TestClient) -> None:
     assert {v["parameters"].get("run_id") for v in run_links.values()} >= {"$response.body#/run/id"}
 
 
+@pytest.mark.databases("sqlite")  # a constant: no database
 def test_max_id_is_what_every_databases_integer_column_holds() -> None:
     assert MAX_ID == 2**31 - 1   # PostgreSQL's integer; SQLite's holds 8 bytes
